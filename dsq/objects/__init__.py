@@ -1,0 +1,1 @@
+"""Procedural household-like objects built from primitives (stage ``synth``)."""
