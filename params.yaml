@@ -26,3 +26,5 @@ shard:
   composite_parts: false
   rows_per_shard: 2048
   upsample_noise: 0.0005
+  fit_min_points: 50
+  workers: 2

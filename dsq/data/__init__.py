@@ -1,0 +1,1 @@
+"""Datasets: canonical frames, fixed-size resampling and the Parquet shards (stage ``shard``)."""
