@@ -6,11 +6,11 @@ The DSQ formulas are written once against this small namespace, so the numpy and
 
 from __future__ import annotations
 
+import functools
 import math
 from typing import Any
 
 import numpy as np
-import torch
 
 
 class NumpyOps:
@@ -42,41 +42,48 @@ class NumpyOps:
         return np.sinc(x / math.pi)
 
 
-class TorchOps:
-    """torch implementations; every op has finite gradients where it is used."""
+@functools.cache
+def torch_ops() -> type:
+    """The torch namespace; torch is imported on first use so numpy-only stages start fast."""
+    import torch
 
-    abs = staticmethod(torch.abs)
-    log = staticmethod(torch.log)
-    exp = staticmethod(torch.exp)
-    sqrt = staticmethod(torch.sqrt)
-    sin = staticmethod(torch.sin)
-    cos = staticmethod(torch.cos)
-    sign = staticmethod(torch.sign)
-    atan2 = staticmethod(torch.atan2)
-    logaddexp = staticmethod(torch.logaddexp)
-    where = staticmethod(torch.where)
+    class TorchOps:
+        """torch implementations; every op has finite gradients where it is used."""
 
-    @staticmethod
-    def cross(a: torch.Tensor, b: torch.Tensor) -> torch.Tensor:
-        a, b = torch.broadcast_tensors(a, b)
-        return torch.linalg.cross(a, b, dim=-1)
+        abs = staticmethod(torch.abs)
+        log = staticmethod(torch.log)
+        exp = staticmethod(torch.exp)
+        sqrt = staticmethod(torch.sqrt)
+        sin = staticmethod(torch.sin)
+        cos = staticmethod(torch.cos)
+        sign = staticmethod(torch.sign)
+        atan2 = staticmethod(torch.atan2)
+        logaddexp = staticmethod(torch.logaddexp)
+        where = staticmethod(torch.where)
 
-    @staticmethod
-    def clamp_min(x: torch.Tensor, lo: float) -> torch.Tensor:
-        return torch.clamp_min(x, lo)
+        @staticmethod
+        def cross(a: Any, b: Any) -> Any:
+            a, b = torch.broadcast_tensors(a, b)
+            return torch.linalg.cross(a, b, dim=-1)
 
-    @staticmethod
-    def stack(xs: list[torch.Tensor], axis: int = -1) -> torch.Tensor:
-        return torch.stack(torch.broadcast_tensors(*xs), dim=axis)
+        @staticmethod
+        def clamp_min(x: Any, lo: float) -> Any:
+            return torch.clamp_min(x, lo)
 
-    @staticmethod
-    def sinc(x: torch.Tensor) -> torch.Tensor:
-        return torch.sinc(x / math.pi)
+        @staticmethod
+        def stack(xs: list[Any], axis: int = -1) -> Any:
+            return torch.stack(torch.broadcast_tensors(*xs), dim=axis)
+
+        @staticmethod
+        def sinc(x: Any) -> Any:
+            return torch.sinc(x / math.pi)
+
+    return TorchOps
 
 
-def ops_for(x: Any) -> type[NumpyOps] | type[TorchOps]:
-    """The namespace matching the array type of ``x``."""
-    return TorchOps if isinstance(x, torch.Tensor) else NumpyOps
+def ops_for(x: Any) -> type:
+    """The namespace matching the array type of ``x`` (numpy array or torch tensor)."""
+    return torch_ops() if type(x).__module__.startswith("torch") else NumpyOps
 
 
 def param(params: Any, index: int) -> Any:
