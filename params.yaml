@@ -1,5 +1,5 @@
-# Default profile: small. Other profiles live in profiles/; switch with
-#   python -m dsq.profile use tiny      (or paper, small)
+# Profile small (the default): the whole pipeline on 2 CPU cores in under 45 minutes.
+# params.yaml is a copy of one profile; switch with  python -m dsq.profile use tiny|small|paper
 profile: small
 seed: 0
 

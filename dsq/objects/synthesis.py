@@ -1,0 +1,236 @@
+"""Stage ``synth``: procedural household-like objects with part labels and exact DSQs.
+
+Object ``i`` of class ``c`` is drawn from ``rng_for(seed, "synth", c, i, attempt)``; an
+attempt whose object breaks a rule (:class:`~dsq.objects.assembly.AssemblyError`,
+:class:`~dsq.objects.composites.BuildError`) is discarded and the next attempt is drawn,
+up to ``synth.max_regenerations`` regenerations. Outputs (DESIGN.md §3), under ``out_dir``:
+
+- ``meshes/<object_id>.ply``: binary PLY, float32 vertices, per-face ``part`` index;
+- ``objects.parquet``: object_id, class, split, parts (DSQ JSON, mesh frame), mesh
+  (path as given by ``out_dir``, i.e. repository-relative when run from the root), volume
+  (float64, m³), regenerations (int32);
+- ``summary.json``: objects per class and split, regenerations in total and per class.
+"""
+
+from __future__ import annotations
+
+import json
+import time
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Mapping
+
+import numpy as np
+import pyarrow as pa
+import pyarrow.parquet as pq
+
+from dsq.atomic import atomic_dir, atomic_file
+from dsq.config import Field, ParamError, lookup, validate
+from dsq.objects.assembly import AssemblyError, SynthObject, assemble
+from dsq.objects.composites import COMPOSITE_BUILDERS, BuildError
+from dsq.objects.mesh_io import save_labelled_mesh
+from dsq.objects.primitives import FAMILIES, PlacedPart, sample_primitive
+from dsq.objects.splits import SPLIT_NAMES, assign_splits
+from dsq.seeding import rng_for
+from dsq.shape.primitive import primitives_to_json
+
+#: All object classes: the six primitive families, then the six composites.
+CLASSES: tuple[str, ...] = FAMILIES + tuple(COMPOSITE_BUILDERS)
+
+#: The params this stage reads.
+FIELDS: list[Field] = [
+    Field("seed", "int", 0, 2**32 - 1),
+    Field("synth.classes", "list", choices=CLASSES),
+    Field("synth.objects_per_class", "int", 1, 9999),
+    Field("synth.splits.train", "float", 0.0, 1.0),
+    Field("synth.splits.val", "float", 0.0, 1.0),
+    Field("synth.splits.test", "float", 0.0, 1.0),
+    Field("synth.max_regenerations", "int", 0, 1000),
+    # Below 24 segments a polygonal circle loses over 1 % of its area and the meshes stop
+    # matching their DSQs; above 256 the meshes grow with no visible gain.
+    Field("synth.circle_segments", "int", 24, 256),
+]
+
+
+class SynthError(RuntimeError):
+    """An object could not be generated within the regeneration budget."""
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """The validated ``synth`` params."""
+
+    seed: int
+    classes: tuple[str, ...]
+    objects_per_class: int
+    splits: dict[str, float]
+    max_regenerations: int
+    circle_segments: int
+
+
+@dataclass
+class Summary:
+    """What a run produced: ``objects[class][split]`` counts, regenerations per class and
+    in total, and the wall time in ``seconds`` (not written, so outputs stay deterministic)."""
+
+    objects: dict[str, dict[str, int]]
+    regenerations: dict[str, int]
+    total_objects: int
+    total_regenerations: int
+    seconds: float = field(default=0.0, compare=False)
+
+    def to_json(self) -> dict[str, Any]:
+        """The ``summary.json`` content."""
+        return {
+            "total_objects": self.total_objects,
+            "total_regenerations": self.total_regenerations,
+            "objects": self.objects,
+            "regenerations": self.regenerations,
+        }
+
+
+def check_params(params: Mapping[str, Any]) -> SynthConfig:
+    """Validate the stage's params; :class:`ParamError` (one line, naming the key) if not."""
+    synth = params.get("synth") if isinstance(params, Mapping) else None
+    if not isinstance(synth, Mapping):
+        raise ParamError("params: 'synth' must be a mapping of the stage's settings")
+    splits = synth.get("splits")
+    if not isinstance(splits, Mapping):
+        raise ParamError("params: 'synth.splits' must be a mapping {train, val, test} of fractions")
+    unknown = sorted(set(map(str, splits)) - set(SPLIT_NAMES))
+    if unknown:
+        raise ParamError(f"params: 'synth.splits' has unknown split {unknown}, allowed are {list(SPLIT_NAMES)}")
+    validate(dict(params), FIELDS)
+    total = sum(float(splits[s]) for s in SPLIT_NAMES)
+    if abs(total - 1.0) > 1e-6:
+        raise ParamError(f"params: 'synth.splits' fractions must sum to 1, got {total:g}")
+    return SynthConfig(
+        seed=int(lookup(dict(params), "seed")),
+        classes=tuple(synth["classes"]),
+        objects_per_class=int(synth["objects_per_class"]),
+        splits={s: float(splits[s]) for s in SPLIT_NAMES},
+        max_regenerations=int(synth["max_regenerations"]),
+        circle_segments=int(synth["circle_segments"]),
+    )
+
+
+def object_id(cls: str, index: int) -> str:
+    """``"mug-0003"``: class and zero-padded instance index."""
+    return f"{cls}-{index:04d}"
+
+
+def class_parts(cls: str, rng: np.random.Generator) -> list[PlacedPart]:
+    """Draw the placed parts (build frame) of one object of class ``cls``."""
+    if cls in COMPOSITE_BUILDERS:
+        return COMPOSITE_BUILDERS[cls](rng)
+    if cls in FAMILIES:
+        return [PlacedPart(sample_primitive(cls, rng), np.eye(4), cls)]
+    raise ValueError(f"unknown object class {cls!r}")
+
+
+def generate_object(
+    cls: str, index: int, seed: int, circle_segments: int, max_regenerations: int
+) -> tuple[SynthObject, int]:
+    """Object ``index`` of ``cls`` and how many attempts were discarded before it.
+
+    Attempt ``a`` (0, 1, …) draws from ``rng_for(seed, "synth", cls, index, a)``; raises
+    :class:`SynthError` when attempts 0 … max_regenerations all fail.
+    """
+    reason = ""
+    for attempt in range(max_regenerations + 1):
+        rng = rng_for(seed, "synth", cls, index, attempt)
+        try:
+            return assemble(class_parts(cls, rng), circle_segments), attempt
+        except (AssemblyError, BuildError) as exc:
+            reason = str(exc)
+    raise SynthError(
+        f"synth: could not generate {object_id(cls, index)} in {max_regenerations + 1} attempts "
+        f"(last failure: {reason}); raise synth.max_regenerations or check the class ranges"
+    )
+
+
+def _display_path(path: Path) -> str:
+    """``path`` relative to the working directory (the repository root) when inside it."""
+    if path.is_absolute():
+        try:
+            return path.relative_to(Path.cwd()).as_posix()
+        except ValueError:
+            return path.as_posix()
+    return path.as_posix()
+
+
+_SCHEMA = pa.schema(
+    [
+        ("object_id", pa.string()),
+        ("class", pa.string()),
+        ("split", pa.string()),
+        ("parts", pa.string()),
+        ("mesh", pa.string()),
+        ("volume", pa.float64()),
+        ("regenerations", pa.int32()),
+    ]
+)
+
+
+def synthesise_objects(params: Mapping[str, Any], out_dir: str | Path) -> Summary:
+    """Validate ``params``, generate every object and write ``out_dir`` atomically.
+
+    ``out_dir`` is replaced only once everything is written. Raises :class:`ParamError` for
+    bad params and :class:`SynthError` when an object cannot be generated.
+    """
+    start = time.perf_counter()
+    config = check_params(params)
+    out_dir = Path(out_dir)
+    mesh_prefix = _display_path(out_dir / "meshes")
+    rows: dict[str, list[Any]] = {name: [] for name in _SCHEMA.names}
+    counts: dict[str, dict[str, int]] = {}
+    regenerations: dict[str, int] = {}
+    with atomic_dir(out_dir) as tmp:
+        (tmp / "meshes").mkdir()
+        for cls in config.classes:
+            splits = assign_splits(config.objects_per_class, config.splits, rng_for(config.seed, "synth", "split", cls))
+            counts[cls] = {s: splits.count(s) for s in SPLIT_NAMES}
+            regenerations[cls] = 0
+            for index in range(config.objects_per_class):
+                obj, regen = generate_object(
+                    cls, index, config.seed, config.circle_segments, config.max_regenerations
+                )
+                oid = object_id(cls, index)
+                save_labelled_mesh(tmp / "meshes" / f"{oid}.ply", obj.mesh)
+                regenerations[cls] += regen
+                for key, value in (
+                    ("object_id", oid),
+                    ("class", cls),
+                    ("split", splits[index]),
+                    ("parts", primitives_to_json(obj.parts)),
+                    ("mesh", f"{mesh_prefix}/{oid}.ply"),
+                    ("volume", obj.volume),
+                    ("regenerations", regen),
+                ):
+                    rows[key].append(value)
+        table = pa.Table.from_pydict(rows, schema=_SCHEMA)
+        pq.write_table(table, tmp / "objects.parquet")
+        summary = Summary(
+            objects=counts,
+            regenerations=regenerations,
+            total_objects=len(rows["object_id"]),
+            total_regenerations=int(sum(regenerations.values())),
+        )
+        with atomic_file(tmp / "summary.json") as f:
+            f.write_text(json.dumps(summary.to_json(), indent=2, sort_keys=True) + "\n")
+    summary.seconds = time.perf_counter() - start
+    return summary
+
+
+__all__ = [
+    "CLASSES",
+    "FIELDS",
+    "Summary",
+    "SynthConfig",
+    "SynthError",
+    "check_params",
+    "class_parts",
+    "generate_object",
+    "object_id",
+    "synthesise_objects",
+]
