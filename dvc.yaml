@@ -1,0 +1,39 @@
+# The pipeline. Each stage is `python -m stages.<name>`, reads its own params section and
+# writes only its declared outputs. Switch profile with `python -m dsq.profile use <name>`.
+stages:
+  synth:
+    cmd: python -m stages.synth
+    deps:
+      - stages/synth.py
+      - dsq/objects
+      - dsq/shape
+    params:
+      - seed
+      - synth
+    outs:
+      - data/objects
+
+  render:
+    cmd: python -m stages.render
+    deps:
+      - stages/render.py
+      - dsq/render
+      - data/objects
+    params:
+      - seed
+      - render
+    outs:
+      - data/views
+
+  shard:
+    cmd: python -m stages.shard
+    deps:
+      - stages/shard.py
+      - dsq/data
+      - data/objects
+      - data/views
+    params:
+      - seed
+      - shard
+    outs:
+      - data/shards

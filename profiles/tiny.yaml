@@ -1,0 +1,30 @@
+# Profile tiny: the whole pipeline in a few minutes on 2 CPU cores; the tests use it.
+# params.yaml is a copy of one profile; switch with  python -m dsq.profile use tiny|small|paper
+profile: tiny
+seed: 0
+
+synth:
+  classes: [box, cylinder, ellipsoid, cone, truncated_cone, truncated_torus,
+            bottle, mug, screwdriver, padlock, hammer, dumbbell]
+  objects_per_class: 3
+  splits: {train: 0.7, val: 0.15, test: 0.15}
+  max_regenerations: 10
+  circle_segments: 48
+
+render:
+  views: 16
+  distance: 0.6
+  camera: {width: 640, height: 576, fx: 504.0, fy: 504.0, cx: 319.5, cy: 287.5}
+  noise_scale: 1.0
+  min_points: 200
+  workers: 2
+
+shard:
+  seg_points: 256
+  fit_points: 128
+  surface_points: 256
+  composite_parts: false
+  rows_per_shard: 2048
+  upsample_noise: 0.0005
+  fit_min_points: 30
+  workers: 2
