@@ -7,6 +7,9 @@ stages:
       - stages/synth.py
       - dsq/objects
       - dsq/shape
+      - dsq/config.py
+      - dsq/atomic.py
+      - dsq/seeding.py
     params:
       - seed
       - synth
@@ -18,6 +21,10 @@ stages:
     deps:
       - stages/render.py
       - dsq/render
+      - dsq/objects/mesh_io.py
+      - dsq/config.py
+      - dsq/atomic.py
+      - dsq/seeding.py
       - data/objects
     params:
       - seed
@@ -30,6 +37,11 @@ stages:
     deps:
       - stages/shard.py
       - dsq/data
+      - dsq/shape
+      - dsq/render/store.py
+      - dsq/config.py
+      - dsq/atomic.py
+      - dsq/seeding.py
       - data/objects
       - data/views
     params:
