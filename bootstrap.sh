@@ -11,7 +11,9 @@ command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
 
 ensure_libusb() {
   # open3d links against libusb-1.0 (Debian package libusb-1.0-0).
-  if ldconfig -p 2>/dev/null | grep -q 'libusb-1.0.so.0'; then return; fi
+  if "$PYTHON" -c "import ctypes.util, sys; sys.exit(ctypes.util.find_library('usb-1.0') is None)"; then
+    return
+  fi
   if [ "$(id -u)" = "0" ] && command -v apt-get >/dev/null 2>&1; then
     echo "installing libusb-1.0-0 (needed by open3d)…"
     apt-get update -qq && DEBIAN_FRONTEND=noninteractive apt-get install -y -qq libusb-1.0-0 >/dev/null
