@@ -18,15 +18,21 @@ def points_type(count: int) -> pa.DataType:
     return pa.list_(pa.list_(pa.float32(), 3), count)
 
 
+#: Columns every sample carries: which object, which split, which view.
+_IDENTITY_FIELDS: list[tuple[str, pa.DataType]] = [
+    ("sample_id", pa.string()),
+    ("object_id", pa.string()),
+    ("class", pa.string()),
+    ("split", pa.string()),
+    ("view", pa.int16()),
+]
+
+
 def seg_schema(points: int) -> pa.Schema:
     """Segmentation samples: one partial view of one object, canonical frame."""
     return pa.schema(
-        [
-            ("sample_id", pa.string()),
-            ("object_id", pa.string()),
-            ("class", pa.string()),
-            ("split", pa.string()),
-            ("view", pa.int16()),
+        _IDENTITY_FIELDS
+        + [
             ("num_parts", pa.int8()),
             ("points", points_type(points)),
             ("labels", pa.list_(pa.uint8(), points)),
@@ -39,12 +45,8 @@ def fit_schema(points: int, surface: int) -> pa.Schema:
     """Fitting samples: the visible points of one primitive, its full ground-truth surface and
     its DSQ, all in the canonical frame of the visible points."""
     return pa.schema(
-        [
-            ("sample_id", pa.string()),
-            ("object_id", pa.string()),
-            ("class", pa.string()),
-            ("split", pa.string()),
-            ("view", pa.int16()),
+        _IDENTITY_FIELDS
+        + [
             ("part", pa.int8()),
             ("primitive", pa.string()),
             ("points", points_type(points)),
@@ -53,6 +55,18 @@ def fit_schema(points: int, surface: int) -> pa.Schema:
             ("canonical_from_mesh", pa.list_(pa.float64(), 16)),
         ]
     )
+
+
+def identity_columns(sample_ids: list[str], obj: dict, views: list[int]) -> list[pa.Array]:
+    """The identity columns of one object's samples, in schema order."""
+    k = len(sample_ids)
+    return [
+        pa.array(sample_ids, pa.string()),
+        pa.array([obj["object_id"]] * k, pa.string()),
+        pa.array([obj["class"]] * k, pa.string()),
+        pa.array([obj["split"]] * k, pa.string()),
+        pa.array(views, pa.int16()),
+    ]
 
 
 def points_array(values: np.ndarray) -> pa.FixedSizeListArray:

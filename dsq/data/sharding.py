@@ -22,7 +22,7 @@ import pyarrow.parquet as pq
 from dsq.atomic import atomic_dir
 from dsq.config import Field, validate
 from dsq.data.samples import FitSample, SampleSettings, SegSample, fitting_samples, part_surfaces, segmentation_sample
-from dsq.data.schema import fit_schema, fixed_array, points_array, seg_schema, shard_name
+from dsq.data.schema import fit_schema, fixed_array, identity_columns, points_array, seg_schema, shard_name
 from dsq.objects.primitives import FAMILIES
 from dsq.objects.splits import SPLIT_NAMES
 from dsq.render.store import read_views
@@ -61,13 +61,10 @@ def settings_from_params(params: dict[str, Any]) -> SampleSettings:
 
 def _seg_table(obj: dict[str, Any], samples: list[SegSample], settings: SampleSettings) -> pa.Table:
     k = len(samples)
+    ids = [f"{obj['object_id']}/v{s.view:02d}" for s in samples]
     return pa.Table.from_arrays(
-        [
-            pa.array([f"{obj['object_id']}/v{s.view:02d}" for s in samples], pa.string()),
-            pa.array([obj["object_id"]] * k, pa.string()),
-            pa.array([obj["class"]] * k, pa.string()),
-            pa.array([obj["split"]] * k, pa.string()),
-            pa.array([s.view for s in samples], pa.int16()),
+        identity_columns(ids, obj, [s.view for s in samples])
+        + [
             pa.array([obj["num_parts"]] * k, pa.int8()),
             points_array(np.stack([s.points for s in samples]).reshape(k, settings.seg_points, 3)),
             fixed_array(np.stack([s.labels for s in samples]).reshape(k, -1), pa.uint8()),
@@ -79,13 +76,10 @@ def _seg_table(obj: dict[str, Any], samples: list[SegSample], settings: SampleSe
 
 def _fit_table(obj: dict[str, Any], samples: list[FitSample], settings: SampleSettings) -> pa.Table:
     k = len(samples)
+    ids = [f"{obj['object_id']}/v{s.view:02d}/p{s.part}" for s in samples]
     return pa.Table.from_arrays(
-        [
-            pa.array([f"{obj['object_id']}/v{s.view:02d}/p{s.part}" for s in samples], pa.string()),
-            pa.array([obj["object_id"]] * k, pa.string()),
-            pa.array([obj["class"]] * k, pa.string()),
-            pa.array([obj["split"]] * k, pa.string()),
-            pa.array([s.view for s in samples], pa.int16()),
+        identity_columns(ids, obj, [s.view for s in samples])
+        + [
             pa.array([s.part for s in samples], pa.int8()),
             pa.array([s.dsq.label for s in samples], pa.string()),
             points_array(np.stack([s.points for s in samples]).reshape(k, settings.fit_points, 3)),
