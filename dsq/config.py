@@ -22,8 +22,9 @@ class ParamError(ValueError):
 class Field:
     """One parameter: dotted key, kind, and allowed range or choices.
 
-    ``kind`` is one of ``int``, ``float``, ``bool``, ``str``, ``list``; for ``list`` the
-    elements are checked against ``choices`` when given. ``lo``/``hi`` are inclusive bounds.
+    ``kind`` is one of ``int``, ``float``, ``bool``, ``str``, ``list``, ``ints``; for
+    ``list`` the elements are checked against ``choices`` when given; ``ints`` is a non-empty
+    list of integers each within ``lo``/``hi``. ``lo``/``hi`` are inclusive bounds.
     """
 
     key: str
@@ -75,6 +76,11 @@ def _check(field: Field, value: Any) -> None:
             raise ParamError(f"params: '{key}' must be a string, got {value!r}")
         if field.choices is not None and value not in field.choices:
             raise ParamError(f"params: '{key}' = {value!r} is not one of {list(field.choices)}")
+        return
+    if field.kind == "ints":
+        ok = isinstance(value, list) and value and all(isinstance(v, int) and not isinstance(v, bool) for v in value)
+        if not ok or any((field.lo is not None and v < field.lo) or (field.hi is not None and v > field.hi) for v in value):
+            raise ParamError(f"params: '{key}' must be a non-empty list of integers in {_range_text(field)}, got {value!r}")
         return
     if field.kind == "list":
         if not isinstance(value, list) or not value:

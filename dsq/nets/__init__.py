@@ -1,0 +1,1 @@
+"""Point-cloud networks: the DGCNN backbone, the segmentation network and SDSFN."""

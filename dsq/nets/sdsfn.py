@@ -1,0 +1,89 @@
+"""SDSFN: the supervised deformable-superquadric fitting network (thesis §3.1).
+
+Input: the visible points of one primitive in their canonical (PCA) frame, (B, N, 3).
+Output: DSQ parameters (B, 8) inside the DESIGN.md §2 ranges and a pose (B, 4, 4) in that
+frame. The cloud is divided by its RMS radius before the backbone and sizes / translations
+are multiplied back, so the network sees every object at unit scale.
+
+Bounding by smooth squashing:
+- a_i = soft_clamp(s · exp(raw), 0.005, 0.3), with a softplus clamp of 2 mm sharpness;
+- e_i = 0.1 + 1.8 σ(raw); k = tanh(raw);
+- b = σ(raw) · b_max, b_max = min(0.95 / (max(a1, a2)(1 + |k|)), 0.95 π / a3): the bent shape
+  stays clear of its bending axis and within ±0.95π of bending angle, where the inverse
+  deformation is unique;
+- alpha = atan2 of a predicted 2-vector (continuous, no wrap-around);
+- rotation from the 6D representation, initialised at the identity (the canonical frame
+  already puts the longest axis on z).
+"""
+
+from __future__ import annotations
+
+import math
+from typing import Sequence
+
+import torch
+import torch.nn.functional as F
+from torch import nn
+
+from dsq.nets.dgcnn import DGCNN, mlp
+from dsq.nets.rotation import rotation_from_6d
+
+A_MIN, A_MAX = 0.005, 0.3
+E_MIN, E_MAX = 0.1, 1.9
+_SHARPNESS = 1.0 / 0.002  # 1/m: the a-clamp bends over within ~2 mm of its bounds
+_RAW = 3 + 2 + 1 + 1 + 2 + 3 + 6
+
+
+def soft_clamp(x: torch.Tensor, lo: float, hi: float, sharpness: float = _SHARPNESS) -> torch.Tensor:
+    """Smooth, monotone map of ℝ onto (lo, hi) that is ≈ identity well inside the interval."""
+    y = lo + F.softplus(x - lo, beta=sharpness) - F.softplus(x - hi, beta=sharpness)
+    return y.clamp(lo, hi)  # only rounding can step outside
+
+
+def bending_limit(a: torch.Tensor, k: torch.Tensor) -> torch.Tensor:
+    """Largest curvature (B,) for semi-axes ``a`` (B, 3) and taper ``k`` (B,)."""
+    side = 0.95 / (torch.maximum(a[:, 0], a[:, 1]) * (1.0 + k.abs()))
+    return torch.minimum(side, 0.95 * math.pi / a[:, 2])
+
+
+class SDSFN(nn.Module):
+    """``points`` (B, N, 3) → ``params`` (B, 8), ``pose`` (B, 4, 4).
+
+    ``bending=False`` fixes b = 0 (the "straight" network of the thesis's two-network variant).
+    """
+
+    def __init__(self, widths: Sequence[int] = (64, 64, 128, 256), k: int = 20, embedding: int = 1024,
+                 head: Sequence[int] = (512, 256), bending: bool = True, dropout: float = 0.0) -> None:
+        super().__init__()
+        self.backbone = DGCNN(3, widths, k, embedding)
+        self.head = mlp([self.backbone.global_dim, *head, _RAW], dropout)
+        self.bending = bending
+        last = self.head[-1]
+        nn.init.zeros_(last.weight)
+        with torch.no_grad():
+            last.bias.zero_()  # a = RMS radius, e = 1, k = 0, t = 0
+            last.bias[6] = -3.0  # little bending at first
+            last.bias[7] = 1.0  # alpha = atan2(0, 1) = 0
+            last.bias[12] = 1.0  # 6D rotation = identity
+            last.bias[16] = 1.0
+
+    def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+        scale = points.pow(2).sum(-1).mean(-1).sqrt().clamp_min(1e-3)  # (B,)
+        _, pooled = self.backbone(points / scale[:, None, None])
+        raw = self.head(pooled)
+        return decode(raw, scale, self.bending)
+
+
+def decode(raw: torch.Tensor, scale: torch.Tensor, bending: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
+    """Network outputs (B, 18) and input scales (B,) → params (B, 8) and pose (B, 4, 4)."""
+    a = soft_clamp(scale[:, None] * torch.exp(raw[:, 0:3].clamp(-6, 6)), A_MIN, A_MAX)
+    e = E_MIN + (E_MAX - E_MIN) * torch.sigmoid(raw[:, 3:5])
+    k = torch.tanh(raw[:, 5])
+    b = torch.sigmoid(raw[:, 6]) * bending_limit(a, k) if bending else torch.zeros_like(k)
+    alpha = torch.atan2(raw[:, 8], raw[:, 7])
+    params = torch.stack([a[:, 0], a[:, 1], a[:, 2], e[:, 0], e[:, 1], k, b, alpha], dim=-1)
+    pose = torch.zeros(raw.shape[0], 4, 4, dtype=raw.dtype, device=raw.device)
+    pose[:, :3, :3] = rotation_from_6d(raw[:, 12:18])
+    pose[:, :3, 3] = scale[:, None] * raw[:, 9:12]
+    pose[:, 3, 3] = 1.0
+    return params, pose

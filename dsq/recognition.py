@@ -1,0 +1,117 @@
+"""From a raw partial point cloud to a union of posed DSQs (thesis §3.1).
+
+canonical frame of the whole cloud → segmentation → per-part resampling and canonical frame
+→ SDSFN → poses mapped back into the cloud's frame. Parts seen with too few points are merged
+into the part of their nearest well-seen neighbours; every DSQ carries a fitting score, the
+mean radial distance (m) of its observed points.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+import torch
+from scipy.spatial import cKDTree
+
+from dsq.data.canonical import apply_transform, invert_transform
+from dsq.data.samples import canonicalise
+from dsq.nets.fit_loss import surface_radial_distance
+from dsq.nets.sdsfn import SDSFN
+from dsq.nets.segmentation import SegmentationNet
+from dsq.seeding import rng_for
+from dsq.shape.primitive import DSQ
+from dsq.train.fitting import build_net as build_fit_net
+from dsq.train.models import load_payload
+from dsq.train.runtime import select_device
+from dsq.train.segmentation import build_net as build_seg_net
+
+
+@dataclass
+class Recogniser:
+    """The two trained networks and the point counts they were trained with."""
+
+    seg: SegmentationNet
+    seg_points: int
+    fit: dict[str, SDSFN]
+    fit_points: int
+    upsample_noise: float
+    device: torch.device
+    #: Parts with fewer observed points than this are merged into their neighbours.
+    min_part_points: int = 30
+
+    @classmethod
+    def load(cls, models_dir: str | Path = "data/models", device: str = "auto") -> "Recogniser":
+        """Load ``seg.pt`` and ``fit.pt`` from ``models_dir``."""
+        models_dir = Path(models_dir)
+        dev = select_device(device)
+        seg_payload = load_payload(models_dir / "seg.pt", "segmentation")
+        fit_payload = load_payload(models_dir / "fit.pt", "fitting")
+        seg = build_seg_net(seg_payload["config"])
+        seg.load_state_dict(seg_payload["states"]["net"])
+        fit = {}
+        for name, spec in fit_payload["config"]["members"].items():
+            net = build_fit_net(fit_payload["config"], spec["bending"])
+            net.load_state_dict(fit_payload["states"][name])
+            fit[name] = net.to(dev).eval()
+        return cls(seg.to(dev).eval(), seg_payload["config"]["input_points"], fit,
+                   fit_payload["config"]["input_points"], fit_payload["config"]["upsample_noise"], dev)
+
+    @torch.no_grad()
+    def segment(self, points: np.ndarray) -> np.ndarray:
+        """Part label (n,) int64 of every point of ``points`` (n, 3), small parts merged."""
+        rng = rng_for(0, "recognise-seg", len(points))
+        canonical, source, _ = canonicalise(points, self.seg_points, rng, self.upsample_noise)
+        logits = self.seg(torch.from_numpy(canonical)[None].to(self.device))[0]
+        sampled_labels = logits.argmax(-1).cpu().numpy()
+        # Every input point takes the label of its nearest resampled point.
+        _, nearest = cKDTree(points[source]).query(points)
+        labels = sampled_labels[nearest]
+        return merge_small_parts(points, labels, self.min_part_points)
+
+    @torch.no_grad()
+    def fit_parts(self, points: np.ndarray, labels: np.ndarray) -> list[DSQ]:
+        """One DSQ per label of ``labels`` (n,), in the frame of ``points`` (n, 3)."""
+        parts = np.unique(labels)
+        batch, transforms, observed = [], [], []
+        for part in parts:
+            visible = points[labels == part]
+            rng = rng_for(0, "recognise-fit", int(part), len(visible))
+            canonical, _, transform = canonicalise(visible, self.fit_points, rng, self.upsample_noise)
+            batch.append(canonical)
+            transforms.append(transform)
+            observed.append(apply_transform(transform, visible))
+        pts = torch.from_numpy(np.stack(batch)).to(self.device)
+        outs = [net(pts) for net in self.fit.values()]
+        scores = torch.stack([surface_radial_distance(pts, p, q).mean(-1) for p, q in outs])
+        pick = scores.argmin(0).cpu().numpy()
+        dsqs = []
+        for i, part in enumerate(parts):
+            params, pose = (t[i].double().cpu().numpy() for t in outs[pick[i]])
+            canonical_dsq = DSQ(params, pose, label=f"part{int(part)}")
+            obs = torch.from_numpy(observed[i])[None]
+            score = float(surface_radial_distance(obs, torch.from_numpy(params)[None], torch.from_numpy(pose)[None]).mean())
+            dsq = canonical_dsq.transformed(invert_transform(transforms[i]))
+            dsq.score = score
+            dsqs.append(dsq)
+        return dsqs
+
+    def recognise(self, points: np.ndarray) -> list[DSQ]:
+        """The full-shape estimate of the object seen as ``points`` (n, 3), same frame."""
+        points = np.asarray(points, dtype=np.float64)
+        return self.fit_parts(points, self.segment(points))
+
+
+def merge_small_parts(points: np.ndarray, labels: np.ndarray, min_points: int) -> np.ndarray:
+    """Relabel the points of parts with fewer than ``min_points`` points (n,) with the label of
+    their nearest point in a large part; the largest part is always kept."""
+    values, counts = np.unique(labels, return_counts=True)
+    large = values[(counts >= min_points) | (counts == counts.max())]
+    keep = np.isin(labels, large)
+    if keep.all():
+        return labels
+    _, nearest = cKDTree(points[keep]).query(points[~keep])
+    merged = labels.copy()
+    merged[~keep] = labels[keep][nearest]
+    return merged

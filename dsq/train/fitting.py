@@ -1,0 +1,210 @@
+"""Stage ``train_fit``: SDSFN on the ``fit`` shards.
+
+One network for all six primitive families by default. The thesis had to train a separate
+network for the bent primitive (truncated torus) because it is rare in the data; here the
+bending is parameterised so that it is always valid (b bounded by the shape, see
+:mod:`dsq.nets.sdsfn`) and batches are drawn class-balanced over the primitive labels
+(``train_fit.balance``), so one network learns all of them. ``train_fit.networks: two``
+keeps the thesis's variant — a straight network (b = 0) for five families and a bent one for
+the truncated torus — and picks, per sample, the member whose estimate fits the observed
+points better (lower mean radial distance), as recognition does.
+
+Validation metric: mean voxel IoU of the predicted DSQ and the ground-truth DSQ (batched,
+``val_iou_resolution``). Test metric: voxel IoU (64³) against the ground-truth *mesh* for
+samples of primitive objects, per family, and against the ground-truth DSQ for all samples.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import pyarrow.parquet as pq
+import torch
+
+from dsq.config import Field, validate
+from dsq.data.canonical import invert_transform
+from dsq.eval.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
+from dsq.nets.fit_loss import fit_loss, surface_radial_distance
+from dsq.nets.sdsfn import SDSFN
+from dsq.objects.mesh_io import load_labelled_mesh
+from dsq.objects.primitives import FAMILIES
+from dsq.seeding import rng_for
+from dsq.shape.primitive import DSQ
+from dsq.train.datasets import FitData, balanced_weights, epoch_batches, load_fit
+from dsq.train.loop import LoopConfig, run_epochs, write_curves
+from dsq.train.models import save_model
+from dsq.train.runtime import configure_threads, seed_everything, select_device
+
+BENT = ("truncated_torus",)
+
+FIELDS: list[Field] = [
+    Field("seed", "int", 0, 2**31 - 1),
+    Field("train_fit.widths", "ints", 4, 1024),
+    Field("train_fit.k", "int", 2, 64),
+    Field("train_fit.embedding", "int", 8, 4096),
+    Field("train_fit.head", "ints", 4, 4096),
+    Field("train_fit.epochs", "int", 1, 10000),
+    Field("train_fit.samples_per_epoch", "int", 0, 10_000_000),
+    Field("train_fit.batch_size", "int", 2, 4096),
+    Field("train_fit.lr", "float", 1e-6, 1.0),
+    Field("train_fit.weight_decay", "float", 0.0, 1.0),
+    Field("train_fit.z_weight", "float", 0.0, 100.0),
+    Field("train_fit.balance", "bool"),
+    Field("train_fit.networks", "str", choices=("one", "two")),
+    Field("train_fit.augment_scale", "float", 0.0, 0.5),
+    Field("train_fit.val_iou_resolution", "int", 8, 128),
+    Field("train_fit.device", "str", choices=("auto", "cpu", "cuda")),
+]
+
+
+def members(cfg: dict[str, Any]) -> dict[str, dict[str, Any]]:
+    """The networks to train: name → {bending, labels (None = all)}."""
+    if cfg["networks"] == "one":
+        return {"all": {"bending": True, "labels": None}}
+    straight = [f for f in FAMILIES if f not in BENT]
+    return {"straight": {"bending": False, "labels": straight}, "bent": {"bending": True, "labels": list(BENT)}}
+
+
+def build_net(cfg: dict[str, Any], bending: bool) -> SDSFN:
+    """One SDSFN as described by a ``train_fit`` section."""
+    return SDSFN(cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], bending=bending)
+
+
+def scale_augment(data: FitData, idx: np.ndarray, rng: np.random.Generator, spread: float
+                  ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    """A batch with a random isotropic scale in [1 − spread, 1 + spread] per sample: the
+    visible points, the ground-truth surface, and the ground-truth z axis (unchanged)."""
+    t = torch.as_tensor(idx)
+    s = torch.from_numpy(rng.uniform(1 - spread, 1 + spread, size=(len(idx), 1, 1)).astype(np.float32))
+    return data.points[t] * s, data.surface[t] * s, data.pose[t][:, :3, 2]
+
+
+@torch.no_grad()
+def predict(nets: dict[str, SDSFN], points: torch.Tensor, batch_size: int, device: torch.device
+            ) -> tuple[torch.Tensor, torch.Tensor, np.ndarray]:
+    """Run every member on ``points`` (S, N, 3) and keep, per sample, the estimate with the
+    lowest mean radial distance of the observed points. Returns params (S, 8), pose
+    (S, 4, 4) and the chosen member names (S,)."""
+    names = list(nets)
+    best_params, best_pose, best_score, chosen = [], [], [], []
+    for start in range(0, len(points), batch_size):
+        pts = points[start : start + batch_size].to(device)
+        outs = [nets[n](pts) for n in names]
+        scores = torch.stack([surface_radial_distance(pts, p, q).mean(-1) for p, q in outs])  # (M, b)
+        pick = scores.argmin(0)
+        params = torch.stack([o[0] for o in outs])[pick, torch.arange(len(pts))]
+        pose = torch.stack([o[1] for o in outs])[pick, torch.arange(len(pts))]
+        best_params.append(params.cpu())
+        best_pose.append(pose.cpu())
+        chosen.append(np.asarray(names)[pick.cpu().numpy()])
+    return torch.cat(best_params), torch.cat(best_pose), np.concatenate(chosen)
+
+
+def mesh_ious(data: FitData, params: torch.Tensor, pose: torch.Tensor, objects: dict[str, str], root: Path) -> np.ndarray:
+    """Voxel IoU (64³) of each predicted DSQ, mapped to the mesh frame, against its object's
+    mesh; NaN for samples whose object is not a single primitive."""
+    out = np.full(len(data), np.nan)
+    for i in range(len(data)):
+        if data.primitive[i] != objects[data.object_id[i]][0]:
+            continue
+        mesh = load_labelled_mesh(root / objects[data.object_id[i]][1])
+        to_mesh = invert_transform(data.canonical_from_mesh[i])
+        dsq = DSQ(params[i].double().numpy(), to_mesh @ pose[i].double().numpy())
+        out[i] = iou_dsqs_mesh([dsq], (mesh.vertices, mesh.faces), 64)
+    return out
+
+
+def _objects_table(objects_dir: Path) -> dict[str, tuple[str, str]]:
+    table = pq.read_table(objects_dir / "objects.parquet", columns=["object_id", "class", "mesh"]).to_pylist()
+    return {r["object_id"]: (r["class"], r["mesh"]) for r in table}
+
+
+def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int, train: FitData, val: FitData,
+                 device: torch.device, checkpoint: Path | None, progress: bool) -> tuple[SDSFN, list[dict]]:
+    """Train one member on its labels; returns the best-validation network and its curve."""
+    if spec["labels"] is not None:
+        train = train.subset(np.isin(train.primitive, spec["labels"]))
+        val = val.subset(np.isin(val.primitive, spec["labels"]))
+    if len(train) < 2 or len(val) < 1:
+        raise ValueError(f"train_fit: member '{name}' has {len(train)} training / {len(val)} validation samples")
+    net = build_net(cfg, spec["bending"]).to(device)
+    optimiser = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=cfg["epochs"])
+    weights = balanced_weights(train.primitive) if cfg["balance"] else None
+
+    def batches(epoch: int) -> list[tuple[torch.Tensor, ...]]:
+        rng = rng_for(seed, "train_fit", name, epoch)
+        return [scale_augment(train, idx, rng, cfg["augment_scale"])
+                for idx in epoch_batches(len(train), cfg["batch_size"], rng, weights, cfg["samples_per_epoch"])]
+
+    def step(batch: tuple[torch.Tensor, ...]) -> float:
+        pts, surface, z_true = (x.to(device) for x in batch)
+        params, pose = net(pts)
+        loss, _ = fit_loss(params, pose, surface, z_true, cfg["z_weight"])
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        return float(loss.detach())
+
+    def validation() -> dict[str, float]:
+        params, pose, _ = predict({name: net}, val.points, cfg["batch_size"], device)
+        loss, terms = fit_loss(params, pose, val.surface, val.pose[:, :3, 2], cfg["z_weight"])
+        iou = iou_dsq_pairs_torch(params, pose, val.params, val.pose, cfg["val_iou_resolution"])
+        return {"val_loss": float(loss), "val_radial_cm2": float(terms["radial_cm2"]), "val_iou": float(iou.mean())}
+
+    loop = LoopConfig(cfg["epochs"], "val_iou", True, checkpoint,
+                      identity={"params": cfg, "seed": seed, "member": name, "train": len(train), "val": len(val)},
+                      progress=progress, name=f"train_fit[{name}]")
+    result = run_epochs(net, optimiser, scheduler, batches, step, validation, loop)
+    net.load_state_dict(result.best_state)
+    net.eval()
+    return net, [{**row, "member": name} for row in result.history]
+
+
+def train_fitting(params: dict[str, Any], shards: Path, objects_dir: Path, model_path: Path, reports: Path,
+                  checkpoints: Path | None, progress: bool = True, root: Path = Path(".")) -> dict[str, Any]:
+    """Train every member, evaluate on the test split, write the model, curves and metrics."""
+    validate(params, FIELDS)
+    cfg, seed = params["train_fit"], params["seed"]
+    configure_threads()
+    seed_everything(seed)
+    device = select_device(cfg["device"])
+    train, val, test = (load_fit(shards / "fit", s) for s in ("train", "val", "test"))
+    nets, history = {}, []
+    for name, spec in members(cfg).items():
+        checkpoint = checkpoints / f"fit-{name}.pt" if checkpoints is not None else None
+        nets[name], curve = train_member(name, spec, cfg, seed, train, val, device, checkpoint, progress)
+        history += curve
+
+    pred_params, pred_pose, chosen = predict(nets, test.points, cfg["batch_size"], device)
+    dsq_iou = iou_dsq_pairs_torch(pred_params, pred_pose, test.params, test.pose, 48).numpy()
+    mesh_iou = mesh_ious(test, pred_params, pred_pose, _objects_table(objects_dir), root)
+    per_family = {}
+    for family in sorted(set(test.primitive)):
+        sel = test.primitive == family
+        with_mesh = sel & ~np.isnan(mesh_iou)
+        per_family[family] = {
+            "iou_mesh": float(mesh_iou[with_mesh].mean()) if with_mesh.any() else None,
+            "iou_mesh_count": int(with_mesh.sum()),
+            "iou_dsq": float(dsq_iou[sel].mean()),
+            "count": int(sel.sum()),
+        }
+    families_with_mesh = [v["iou_mesh"] for v in per_family.values() if v["iou_mesh"] is not None]
+    metrics = {
+        "test_iou_mesh_mean_over_primitives": float(np.mean(families_with_mesh)) if families_with_mesh else None,
+        "test_iou_dsq_mean": float(dsq_iou.mean()),
+        "test_per_primitive": per_family,
+        "members": {n: int((chosen == n).sum()) for n in nets},
+        "samples": {"train": len(train), "val": len(val), "test": len(test)},
+        "train_seconds": sum(r["seconds"] for r in history),
+        "device": str(device),
+    }
+    config = {**cfg, "members": members(cfg), "input_points": params["shard"]["fit_points"],
+              "upsample_noise": params["shard"]["upsample_noise"]}
+    save_model(model_path, "fitting", config, {n: m.state_dict() for n, m in nets.items()}, metrics)
+    write_curves(reports / "fit_curves.csv", history)
+    (reports / "fit_metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics

@@ -1,0 +1,128 @@
+"""Stage ``train_seg``: the segmentation network on the ``seg`` shards.
+
+Loss: Hungarian-matched cross-entropy (:mod:`dsq.nets.matching`); validation metric: mean
+point accuracy after matching; the best validation epoch is kept and then measured on the
+test split.
+"""
+
+from __future__ import annotations
+
+import json
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import torch
+
+from dsq.config import Field, validate
+from dsq.nets.matching import matched_accuracy, matched_cross_entropy
+from dsq.nets.segmentation import SegmentationNet
+from dsq.seeding import rng_for
+from dsq.train.datasets import SegData, epoch_batches, load_seg
+from dsq.train.loop import LoopConfig, run_epochs, write_curves
+from dsq.train.models import save_model
+from dsq.train.runtime import configure_threads, seed_everything, select_device
+
+FIELDS: list[Field] = [
+    Field("seed", "int", 0, 2**31 - 1),
+    Field("train_seg.max_parts", "int", 2, 16),
+    Field("train_seg.widths", "ints", 4, 1024),
+    Field("train_seg.k", "int", 2, 64),
+    Field("train_seg.embedding", "int", 8, 4096),
+    Field("train_seg.head", "ints", 4, 4096),
+    Field("train_seg.dropout", "float", 0.0, 0.9),
+    Field("train_seg.epochs", "int", 1, 10000),
+    Field("train_seg.samples_per_epoch", "int", 0, 10_000_000),
+    Field("train_seg.batch_size", "int", 2, 4096),
+    Field("train_seg.lr", "float", 1e-6, 1.0),
+    Field("train_seg.weight_decay", "float", 0.0, 1.0),
+    Field("train_seg.augment_scale", "float", 0.0, 0.5),
+    Field("train_seg.augment_jitter", "float", 0.0, 0.01),
+    Field("train_seg.device", "str", choices=("auto", "cpu", "cuda")),
+]
+
+
+def build_net(cfg: dict[str, Any]) -> SegmentationNet:
+    """The network described by a ``train_seg`` section."""
+    return SegmentationNet(cfg["max_parts"], cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], cfg["dropout"])
+
+
+def augment(points: torch.Tensor, rng: np.random.Generator, scale: float, jitter: float) -> torch.Tensor:
+    """Random anisotropic scaling by 1 ± ``scale`` per axis and Gaussian jitter: (B, N, 3)."""
+    b = points.shape[0]
+    factors = torch.from_numpy(rng.uniform(1 - scale, 1 + scale, size=(b, 1, 3)).astype(np.float32))
+    noise = torch.from_numpy(rng.normal(0, jitter, size=points.shape).astype(np.float32))
+    return points * factors + noise
+
+
+@torch.no_grad()
+def evaluate(net: SegmentationNet, data: SegData, batch_size: int, device: torch.device) -> dict[str, Any]:
+    """Mean matched loss and accuracy over ``data``, with per-class accuracy."""
+    net.eval()
+    losses, accuracies = [], []
+    for start in range(0, len(data), batch_size):
+        pts = data.points[start : start + batch_size].to(device)
+        labels = data.labels[start : start + batch_size].to(device)
+        logits = net(pts)
+        losses.append(float(matched_cross_entropy(logits, labels)) * len(pts))
+        accuracies.append(matched_accuracy(logits.argmax(-1), labels, net.max_parts).cpu())
+    acc = torch.cat(accuracies).numpy()
+    per_class = {c: float(acc[data.classes == c].mean()) for c in sorted(set(data.classes))}
+    return {"loss": sum(losses) / len(data), "accuracy": float(acc.mean()), "per_class": per_class}
+
+
+def train_segmentation(params: dict[str, Any], shards: Path, model_path: Path, reports: Path,
+                       checkpoint: Path | None, progress: bool = True) -> dict[str, Any]:
+    """Train, keep the best validation epoch, write the model, curves and test metrics."""
+    validate(params, FIELDS)
+    cfg, seed = params["train_seg"], params["seed"]
+    configure_threads()
+    seed_everything(seed)
+    device = select_device(cfg["device"])
+    train, val, test = (load_seg(shards / "seg", s) for s in ("train", "val", "test"))
+    if int(train.labels.max()) >= cfg["max_parts"]:
+        raise ValueError(f"train_seg.max_parts = {cfg['max_parts']} but the data has {int(train.labels.max()) + 1} parts")
+    net = build_net(cfg).to(device)
+    optimiser = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=cfg["epochs"])
+
+    def batches(epoch: int) -> list[tuple[torch.Tensor, torch.Tensor]]:
+        rng = rng_for(seed, "train_seg", epoch)
+        out = []
+        for idx in epoch_batches(len(train), cfg["batch_size"], rng, count=cfg["samples_per_epoch"]):
+            t = torch.as_tensor(idx)
+            out.append((augment(train.points[t], rng, cfg["augment_scale"], cfg["augment_jitter"]), train.labels[t]))
+        return out
+
+    def step(batch: tuple[torch.Tensor, torch.Tensor]) -> float:
+        pts, labels = (x.to(device) for x in batch)
+        loss = matched_cross_entropy(net(pts), labels)
+        optimiser.zero_grad(set_to_none=True)
+        loss.backward()
+        optimiser.step()
+        return float(loss.detach())
+
+    def validation() -> dict[str, float]:
+        result = evaluate(net, val, cfg["batch_size"], device)
+        return {"val_loss": result["loss"], "val_accuracy": result["accuracy"]}
+
+    loop = LoopConfig(cfg["epochs"], "val_accuracy", True, checkpoint,
+                      identity={"params": cfg, "seed": seed, "train": len(train), "val": len(val)},
+                      progress=progress, name="train_seg")
+    result = run_epochs(net, optimiser, scheduler, batches, step, validation, loop)
+    net.load_state_dict(result.best_state)
+    test_result = evaluate(net, test, cfg["batch_size"], device)
+    metrics = {
+        "test_accuracy": test_result["accuracy"],
+        "test_accuracy_per_class": test_result["per_class"],
+        "best_epoch": result.best_epoch,
+        "val_accuracy": result.best_metric,
+        "samples": {"train": len(train), "val": len(val), "test": len(test)},
+        "train_seconds": sum(r["seconds"] for r in result.history),
+        "device": str(device),
+    }
+    config = {**cfg, "input_points": params["shard"]["seg_points"], "upsample_noise": params["shard"]["upsample_noise"]}
+    save_model(model_path, "segmentation", config, {"net": net.state_dict()}, metrics)
+    write_curves(reports / "seg_curves.csv", result.history)
+    (reports / "seg_metrics.json").write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    return metrics

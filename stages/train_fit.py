@@ -1,0 +1,36 @@
+"""Stage ``train_fit``: ``python -m stages.train_fit [--params params.yaml]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dsq.config import ParamError, load_params
+from dsq.train.fitting import train_fitting
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--shards", type=Path, default=Path("data/shards"))
+    parser.add_argument("--objects", type=Path, default=Path("data/objects"))
+    parser.add_argument("--model", type=Path, default=Path("data/models/fit.pt"))
+    parser.add_argument("--reports", type=Path, default=Path("reports/train"))
+    parser.add_argument("--checkpoints", type=Path, default=Path("data/checkpoints/fit"))
+    args = parser.parse_args(argv)
+    args.reports.mkdir(parents=True, exist_ok=True)
+    args.checkpoints.mkdir(parents=True, exist_ok=True)
+    try:
+        metrics = train_fitting(load_params(args.params), args.shards, args.objects, args.model, args.reports,
+                                args.checkpoints, progress=sys.stderr.isatty())
+    except (ParamError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: metrics[k] for k in ("test_iou_mesh_mean_over_primitives", "test_iou_dsq_mean", "train_seconds")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,35 @@
+"""Stage ``train_seg``: ``python -m stages.train_seg [--params params.yaml]``."""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+
+from dsq.config import ParamError, load_params
+from dsq.train.segmentation import train_segmentation
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = argparse.ArgumentParser(description=__doc__)
+    parser.add_argument("--params", default="params.yaml")
+    parser.add_argument("--shards", type=Path, default=Path("data/shards"))
+    parser.add_argument("--model", type=Path, default=Path("data/models/seg.pt"))
+    parser.add_argument("--reports", type=Path, default=Path("reports/train"))
+    parser.add_argument("--checkpoints", type=Path, default=Path("data/checkpoints"))
+    args = parser.parse_args(argv)
+    args.reports.mkdir(parents=True, exist_ok=True)
+    args.checkpoints.mkdir(parents=True, exist_ok=True)
+    try:
+        metrics = train_segmentation(load_params(args.params), args.shards, args.model, args.reports,
+                                     args.checkpoints / "seg.pt", progress=sys.stderr.isatty())
+    except (ParamError, FileNotFoundError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 2
+    print(json.dumps({k: metrics[k] for k in ("test_accuracy", "best_epoch", "train_seconds")}))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
