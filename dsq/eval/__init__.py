@@ -1,0 +1,1 @@
+"""Evaluation of shape estimates: the voxel IoU metric (:mod:`dsq.eval.iou`)."""
