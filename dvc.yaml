@@ -49,3 +49,55 @@ stages:
       - shard
     outs:
       - data/shards
+
+  train_seg:
+    cmd: python -m stages.train_seg
+    deps:
+      - stages/train_seg.py
+      - dsq/nets
+      - dsq/train
+      - data/shards
+    params:
+      - seed
+      - shard.seg_points
+      - shard.upsample_noise
+      - train_seg
+    outs:
+      - data/models/seg.pt
+      - data/checkpoints/seg.pt:
+          persist: true
+          cache: false
+    metrics:
+      - reports/train/seg_metrics.json:
+          cache: false
+    plots:
+      - reports/train/seg_curves.csv:
+          x: epoch
+          cache: false
+
+  train_fit:
+    cmd: python -m stages.train_fit
+    deps:
+      - stages/train_fit.py
+      - dsq/nets
+      - dsq/train
+      - dsq/eval
+      - data/shards
+      - data/objects
+    params:
+      - seed
+      - shard.fit_points
+      - shard.upsample_noise
+      - train_fit
+    outs:
+      - data/models/fit.pt
+      - data/checkpoints/fit:
+          persist: true
+          cache: false
+    metrics:
+      - reports/train/fit_metrics.json:
+          cache: false
+    plots:
+      - reports/train/fit_curves.csv:
+          x: epoch
+          cache: false

@@ -28,3 +28,37 @@ shard:
   upsample_noise: 0.0005
   fit_min_points: 50
   workers: 2
+
+train_seg:
+  max_parts: 4
+  widths: [64, 64, 128, 256]
+  k: 20
+  embedding: 1024
+  head: [256, 128]
+  dropout: 0.5
+  epochs: 100
+  samples_per_epoch: 0
+  batch_size: 16
+  lr: 0.001
+  weight_decay: 0.0001
+  augment_scale: 0.1
+  augment_jitter: 0.001
+  device: auto
+
+train_fit:
+  widths: [64, 64, 128, 256]
+  k: 20
+  embedding: 1024
+  head: [512, 256]
+  epochs: 100
+  samples_per_epoch: 0
+  batch_size: 32
+  lr: 0.001
+  weight_decay: 0.0
+  z_weight: 0.1
+  relative_loss: true
+  balance: true
+  networks: one
+  augment_scale: 0.2
+  val_iou_resolution: 32
+  device: auto

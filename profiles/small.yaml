@@ -6,7 +6,7 @@ seed: 0
 synth:
   classes: [box, cylinder, ellipsoid, cone, truncated_cone, truncated_torus,
             bottle, mug, screwdriver, padlock, hammer, dumbbell]
-  objects_per_class: 12
+  objects_per_class: 40
   splits: {train: 0.7, val: 0.15, test: 0.15}
   max_regenerations: 10
   circle_segments: 48
@@ -20,11 +20,45 @@ render:
   workers: 2
 
 shard:
-  seg_points: 1024
-  fit_points: 512
-  surface_points: 1000
+  seg_points: 512
+  fit_points: 256
+  surface_points: 512
   composite_parts: false
   rows_per_shard: 2048
   upsample_noise: 0.0005
   fit_min_points: 50
   workers: 2
+
+train_seg:
+  max_parts: 4
+  widths: [64, 64, 128]
+  k: 16
+  embedding: 256
+  head: [128, 64]
+  dropout: 0.3
+  epochs: 8
+  samples_per_epoch: 2000
+  batch_size: 16
+  lr: 0.002
+  weight_decay: 0.0001
+  augment_scale: 0.1
+  augment_jitter: 0.001
+  device: auto
+
+train_fit:
+  widths: [64, 64, 128]
+  k: 16
+  embedding: 256
+  head: [256, 128]
+  epochs: 15
+  samples_per_epoch: 0
+  batch_size: 32
+  lr: 0.001
+  weight_decay: 0.0
+  z_weight: 0.1
+  relative_loss: true
+  balance: true
+  networks: one
+  augment_scale: 0.2
+  val_iou_resolution: 24
+  device: auto

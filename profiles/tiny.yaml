@@ -6,7 +6,7 @@ seed: 0
 synth:
   classes: [box, cylinder, ellipsoid, cone, truncated_cone, truncated_torus,
             bottle, mug, screwdriver, padlock, hammer, dumbbell]
-  objects_per_class: 3
+  objects_per_class: 6
   splits: {train: 0.7, val: 0.15, test: 0.15}
   max_regenerations: 10
   circle_segments: 48
@@ -28,3 +28,37 @@ shard:
   upsample_noise: 0.0005
   fit_min_points: 30
   workers: 2
+
+train_seg:
+  max_parts: 4
+  widths: [32, 32, 64]
+  k: 12
+  embedding: 128
+  head: [64, 32]
+  dropout: 0.2
+  epochs: 6
+  samples_per_epoch: 384
+  batch_size: 16
+  lr: 0.003
+  weight_decay: 0.0001
+  augment_scale: 0.1
+  augment_jitter: 0.001
+  device: auto
+
+train_fit:
+  widths: [32, 32, 64]
+  k: 12
+  embedding: 128
+  head: [128, 64]
+  epochs: 25
+  samples_per_epoch: 0
+  batch_size: 32
+  lr: 0.003
+  weight_decay: 0.0
+  z_weight: 0.1
+  relative_loss: true
+  balance: true
+  networks: one
+  augment_scale: 0.2
+  val_iou_resolution: 16
+  device: auto

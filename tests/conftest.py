@@ -3,6 +3,11 @@
 from __future__ import annotations
 
 import math
+import os
+import shutil
+import subprocess
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -65,3 +70,33 @@ GENERAL_SHAPES = _general_shapes()
 @pytest.fixture(params=range(len(GENERAL_SHAPES)), ids=lambda i: f"shape{i}")
 def general_dsq(request: pytest.FixtureRequest) -> DSQ:
     return GENERAL_SHAPES[request.param]
+
+
+ROOT = Path(__file__).parents[1]
+#: What a copy of the repository needs to run the pipeline.
+REPO_FILES = ["dsq", "stages", "profiles", "dvc.yaml", "params.yaml", "pyproject.toml"]
+
+
+def run_in(args: list[str], cwd: Path, timeout: float = 900) -> subprocess.CompletedProcess:
+    """Run a command with this interpreter's environment first on PATH (as ``dvc`` stages
+    call ``python``)."""
+    env = {**os.environ, "PATH": f"{Path(sys.executable).parent}{os.pathsep}{os.environ['PATH']}"}
+    return subprocess.run(args, cwd=cwd, env=env, capture_output=True, text=True, timeout=timeout)
+
+
+@pytest.fixture(scope="session")
+def tiny_repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
+    """A copy of the repository on the ``tiny`` profile after a full ``dvc repro`` (once per
+    test session: the recognition tests use its trained models)."""
+    repo = tmp_path_factory.mktemp("repo")
+    for name in REPO_FILES:
+        src = ROOT / name
+        if src.is_dir():
+            shutil.copytree(src, repo / name, ignore=shutil.ignore_patterns("__pycache__"))
+        else:
+            shutil.copy(src, repo / name)
+    assert run_in([sys.executable, "-m", "dvc", "init", "--no-scm", "-q"], repo).returncode == 0
+    assert run_in([sys.executable, "-m", "dsq.profile", "use", "tiny"], repo).returncode == 0
+    run = run_in([sys.executable, "-m", "dvc", "repro"], repo)
+    assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
+    return repo

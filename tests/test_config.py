@@ -16,6 +16,8 @@ from dsq.data.sharding import FIELDS as SHARD_FIELDS
 from dsq.objects.synthesis import FIELDS as SYNTH_FIELDS
 from dsq.profile import available, use
 from dsq.render.settings import FIELDS as RENDER_FIELDS
+from dsq.train.fitting import FIELDS as FIT_FIELDS
+from dsq.train.segmentation import FIELDS as SEG_FIELDS
 from dsq.seeding import rng_for
 
 ROOT = Path(__file__).parents[1]
@@ -25,7 +27,7 @@ ROOT = Path(__file__).parents[1]
 def test_every_profile_validates(name: str) -> None:
     params = load_params(ROOT / "profiles" / f"{name}.yaml")
     assert params["profile"] == name
-    for fields in (SYNTH_FIELDS, RENDER_FIELDS, SHARD_FIELDS):
+    for fields in (SYNTH_FIELDS, RENDER_FIELDS, SHARD_FIELDS, SEG_FIELDS, FIT_FIELDS):
         validate(params, fields)
 
 
@@ -61,6 +63,8 @@ def test_profile_cli_error_is_one_line() -> None:
         (Field("a.n", "str", choices=("p", "q")), "r", "is not one of"),
         (Field("a.n", "list", choices=("p", "q")), ["p", "z"], "has \\['z'\\]"),
         (Field("a.n", "list", choices=("p", "q")), ["p", "p"], "lists a value twice"),
+        (Field("a.n", "ints", 1, 8), [2, 9], r"list of integers in \[1, 8\]"),
+        (Field("a.n", "ints", 1, 8), [], "non-empty list of integers"),
     ],
 )
 def test_validation_messages(field: Field, value: object, message: str) -> None:

@@ -8,10 +8,14 @@ are multiplied back, so the network sees every object at unit scale.
 Bounding by smooth squashing:
 - a_i = soft_clamp(s · exp(raw), 0.005, 0.3), with a softplus clamp of 2 mm sharpness;
 - e_i = 0.1 + 1.8 σ(raw); k = tanh(raw);
-- b = σ(raw) · b_max, b_max = min(0.95 / (max(a1, a2)(1 + |k|)), 0.95 π / a3): the bent shape
-  stays clear of its bending axis and within ±0.95π of bending angle, where the inverse
-  deformation is unique;
-- alpha = atan2 of a predicted 2-vector (continuous, no wrap-around);
+- bending as a *curvature vector* κ = (κx, κy) in the cross-section plane: b = b_max ·
+  tanh(|κ|) and alpha = atan2(κy, κx), with b_max = min(0.95 / (max(a1, a2)(1 + |k|)),
+  0.95 π / a3), so the bent shape stays clear of its bending axis and within ±0.95π of
+  bending angle, where the inverse deformation is unique. Unlike a separate (b, alpha) pair,
+  whose alpha gradient vanishes as b → 0, the gradient with respect to κ is of order one in
+  every direction even for an unbent prediction: the network can start bending towards
+  whichever side lowers the loss. This is what lets one network learn the truncated torus
+  with the other five families (the thesis needed a separate network for it);
 - rotation from the 6D representation, initialised at the identity (the canonical frame
   already puts the longest axis on z).
 """
@@ -31,7 +35,7 @@ from dsq.nets.rotation import rotation_from_6d
 A_MIN, A_MAX = 0.005, 0.3
 E_MIN, E_MAX = 0.1, 1.9
 _SHARPNESS = 1.0 / 0.002  # 1/m: the a-clamp bends over within ~2 mm of its bounds
-_RAW = 3 + 2 + 1 + 1 + 2 + 3 + 6
+_RAW = 3 + 2 + 1 + 2 + 3 + 6  # a, e, k, κ, translation, rotation (6D)
 
 
 def soft_clamp(x: torch.Tensor, lo: float, hi: float, sharpness: float = _SHARPNESS) -> torch.Tensor:
@@ -62,10 +66,11 @@ class SDSFN(nn.Module):
         nn.init.zeros_(last.weight)
         with torch.no_grad():
             last.bias.zero_()  # a = RMS radius, e = 1, k = 0, t = 0
-            last.bias[6] = -3.0  # little bending at first
-            last.bias[7] = 1.0  # alpha = atan2(0, 1) = 0
-            last.bias[12] = 1.0  # 6D rotation = identity
-            last.bias[16] = 1.0
+            # κ starts small but not zero: at κ = 0 exactly, |κ| and atan2 have no gradient,
+            # so an unbent start could never learn to bend.
+            last.bias[6] = 0.1
+            last.bias[11] = 1.0  # 6D rotation = identity
+            last.bias[15] = 1.0
 
     def forward(self, points: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
         scale = points.pow(2).sum(-1).mean(-1).sqrt().clamp_min(1e-3)  # (B,)
@@ -75,15 +80,21 @@ class SDSFN(nn.Module):
 
 
 def decode(raw: torch.Tensor, scale: torch.Tensor, bending: bool = True) -> tuple[torch.Tensor, torch.Tensor]:
-    """Network outputs (B, 18) and input scales (B,) → params (B, 8) and pose (B, 4, 4)."""
+    """Network outputs (B, 17) and input scales (B,) → params (B, 8) and pose (B, 4, 4)."""
     a = soft_clamp(scale[:, None] * torch.exp(raw[:, 0:3].clamp(-6, 6)), A_MIN, A_MAX)
     e = E_MIN + (E_MAX - E_MIN) * torch.sigmoid(raw[:, 3:5])
     k = torch.tanh(raw[:, 5])
-    b = torch.sigmoid(raw[:, 6]) * bending_limit(a, k) if bending else torch.zeros_like(k)
-    alpha = torch.atan2(raw[:, 8], raw[:, 7])
+    kappa = raw[:, 6:8]
+    if bending:
+        magnitude = torch.sqrt(kappa.pow(2).sum(-1) + 1e-12) - 1e-6  # smooth |κ|, 0 at κ = 0
+        b = bending_limit(a, k) * torch.tanh(magnitude)
+        # The tiny offset keeps atan2's gradient finite at κ = 0, where b = 0 makes alpha moot.
+        alpha = torch.atan2(kappa[:, 1], kappa[:, 0] + 1e-9)
+    else:
+        b, alpha = torch.zeros_like(k), torch.zeros_like(k)
     params = torch.stack([a[:, 0], a[:, 1], a[:, 2], e[:, 0], e[:, 1], k, b, alpha], dim=-1)
     pose = torch.zeros(raw.shape[0], 4, 4, dtype=raw.dtype, device=raw.device)
-    pose[:, :3, :3] = rotation_from_6d(raw[:, 12:18])
-    pose[:, :3, 3] = scale[:, None] * raw[:, 9:12]
+    pose[:, :3, :3] = rotation_from_6d(raw[:, 11:17])
+    pose[:, :3, 3] = scale[:, None] * raw[:, 8:11]
     pose[:, 3, 3] = 1.0
     return params, pose

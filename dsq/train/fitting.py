@@ -52,6 +52,7 @@ FIELDS: list[Field] = [
     Field("train_fit.lr", "float", 1e-6, 1.0),
     Field("train_fit.weight_decay", "float", 0.0, 1.0),
     Field("train_fit.z_weight", "float", 0.0, 100.0),
+    Field("train_fit.relative_loss", "bool"),
     Field("train_fit.balance", "bool"),
     Field("train_fit.networks", "str", choices=("one", "two")),
     Field("train_fit.augment_scale", "float", 0.0, 0.5),
@@ -143,7 +144,7 @@ def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int
     def step(batch: tuple[torch.Tensor, ...]) -> float:
         pts, surface, z_true = (x.to(device) for x in batch)
         params, pose = net(pts)
-        loss, _ = fit_loss(params, pose, surface, z_true, cfg["z_weight"])
+        loss, _ = fit_loss(params, pose, surface, z_true, cfg["z_weight"], cfg["relative_loss"])
         optimiser.zero_grad(set_to_none=True)
         loss.backward()
         optimiser.step()
@@ -151,7 +152,7 @@ def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int
 
     def validation() -> dict[str, float]:
         params, pose, _ = predict({name: net}, val.points, cfg["batch_size"], device)
-        loss, terms = fit_loss(params, pose, val.surface, val.pose[:, :3, 2], cfg["z_weight"])
+        loss, terms = fit_loss(params, pose, val.surface, val.pose[:, :3, 2], cfg["z_weight"], cfg["relative_loss"])
         iou = iou_dsq_pairs_torch(params, pose, val.params, val.pose, cfg["val_iou_resolution"])
         return {"val_loss": float(loss), "val_radial_cm2": float(terms["radial_cm2"]), "val_iou": float(iou.mean())}
 
