@@ -36,7 +36,7 @@ train_seg:
   embedding: 256
   head: [128, 64]
   dropout: 0.3
-  epochs: 8
+  epochs: 6
   samples_per_epoch: 2000
   batch_size: 16
   lr: 0.002
@@ -50,7 +50,7 @@ train_fit:
   k: 16
   embedding: 256
   head: [256, 128]
-  epochs: 15
+  epochs: 18
   samples_per_epoch: 0
   batch_size: 32
   lr: 0.001

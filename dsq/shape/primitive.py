@@ -58,7 +58,7 @@ class DSQ:
         """Raise ``ValueError`` naming the first parameter outside the §2 ranges."""
         for name, value in self.named().items():
             lo, hi = PARAM_RANGES[name]
-            if not (lo - 1e-9 <= value <= hi + 1e-9):
+            if not (lo - 1e-6 <= value <= hi + 1e-6):  # float32 network outputs round
                 raise ValueError(f"DSQ parameter {name} = {value:g} is outside [{lo:g}, {hi:g}]")
         if self.params[6] * self.params[0] >= 0.95:
             raise ValueError("DSQ bending b must satisfy b * a1 < 0.95")

@@ -29,7 +29,7 @@ from dsq.data.canonical import invert_transform
 from dsq.eval.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
 from dsq.nets.fit_loss import fit_loss, surface_radial_distance
 from dsq.nets.sdsfn import SDSFN
-from dsq.objects.mesh_io import load_labelled_mesh
+from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
@@ -108,10 +108,14 @@ def mesh_ious(data: FitData, params: torch.Tensor, pose: torch.Tensor, objects: 
     """Voxel IoU (64³) of each predicted DSQ, mapped to the mesh frame, against its object's
     mesh; NaN for samples whose object is not a single primitive."""
     out = np.full(len(data), np.nan)
+    meshes: dict[str, LabelledMesh] = {}  # every view of an object shares its mesh
     for i in range(len(data)):
-        if data.primitive[i] != objects[data.object_id[i]][0]:
+        cls, path = objects[data.object_id[i]]
+        if data.primitive[i] != cls:
             continue
-        mesh = load_labelled_mesh(root / objects[data.object_id[i]][1])
+        if path not in meshes:
+            meshes[path] = load_labelled_mesh(root / path)
+        mesh = meshes[path]
         to_mesh = invert_transform(data.canonical_from_mesh[i])
         dsq = DSQ(params[i].double().numpy(), to_mesh @ pose[i].double().numpy())
         out[i] = iou_dsqs_mesh([dsq], (mesh.vertices, mesh.faces), 64)
