@@ -6,7 +6,7 @@ seed: 0
 synth:
   classes: [box, cylinder, ellipsoid, cone, truncated_cone, truncated_torus,
             bottle, mug, screwdriver, padlock, hammer, dumbbell]
-  objects_per_class: 6
+  objects_per_class: 12
   splits: {train: 0.7, val: 0.15, test: 0.15}
   max_regenerations: 10
   circle_segments: 48
@@ -21,8 +21,8 @@ render:
 
 shard:
   seg_points: 256
-  fit_points: 128
-  surface_points: 256
+  fit_points: 256
+  surface_points: 512
   composite_parts: false
   rows_per_shard: 2048
   upsample_noise: 0.0005
@@ -46,14 +46,14 @@ train_seg:
   device: auto
 
 train_fit:
-  widths: [32, 32, 64]
-  k: 12
-  embedding: 128
-  head: [128, 64]
+  widths: [64, 64, 128]
+  k: 16
+  embedding: 256
+  head: [256, 128]
   epochs: 25
   samples_per_epoch: 0
   batch_size: 32
-  lr: 0.003
+  lr: 0.002
   weight_decay: 0.0
   z_weight: 0.1
   relative_loss: true

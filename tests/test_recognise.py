@@ -21,7 +21,7 @@ from dsq.shape.primitive import primitives_from_json
 from tests.conftest import ROOT, run_in
 
 
-def _rendered_sphere(radius: float = 0.04, view: int = 5) -> tuple[trimesh.Trimesh, np.ndarray]:
+def _rendered_sphere(radius: float = 0.03, view: int = 5) -> tuple[trimesh.Trimesh, np.ndarray]:
     """An icosphere rendered by the project's camera from one view: mesh, points (n, 3)."""
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
     mesh = LabelledMesh(np.asarray(sphere.vertices), np.asarray(sphere.faces), np.zeros(len(sphere.faces), np.int64))
@@ -58,7 +58,7 @@ def test_sphere_round_trip_with_the_tiny_model(tiny_repo: Path, tmp_path: Path) 
 @pytest.mark.parametrize(
     "content,message",
     [
-        (None, "not found"),
+        (None, "no such file"),
         (np.zeros((0, 3)), "empty"),
         (np.full((100, 3), np.nan), "NaN"),
         (np.random.default_rng(0).normal(size=(20, 3)) * 0.05, "at least 50"),

@@ -200,6 +200,12 @@ PRIMITIVE_RANGES: dict[str, dict[str, tuple[float, float]]] = {
 }
 
 
+#: Share of the ellipsoid class drawn as exact spheres (the mission's "sphere" primitive),
+#: with a radius from :data:`SPHERE_RADIUS` (graspable: diameter at most 64 mm).
+SPHERE_FRACTION = 1.0 / 3.0
+SPHERE_RADIUS = (0.015, 0.032)
+
+
 def uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
     """One uniform draw from the closed range ``lo_hi``."""
     return float(rng.uniform(lo_hi[0], lo_hi[1]))
@@ -208,6 +214,9 @@ def uniform(rng: np.random.Generator, lo_hi: tuple[float, float]) -> float:
 def sample_primitive(family: str, rng: np.random.Generator) -> Primitive:
     """Draw a household-sized primitive of ``family`` from :data:`PRIMITIVE_RANGES`."""
     r = PRIMITIVE_RANGES[family]
+    if family == "ellipsoid" and rng.random() < SPHERE_FRACTION:
+        radius = uniform(rng, SPHERE_RADIUS)
+        return Primitive(family, dict.fromkeys(DIMENSIONS[family], radius))
     if family in ("box", "ellipsoid"):
         grip_key, free_key = list(r)
         sizes = np.array([uniform(rng, r[grip_key]), uniform(rng, r[free_key]), uniform(rng, r[free_key])])
