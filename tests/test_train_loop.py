@@ -112,3 +112,13 @@ def test_two_network_variant_trains_both_members_and_picks_by_score() -> None:
     params, pose, chosen = predict(nets, data.points, 4, torch.device("cpu"))
     assert params.shape == (len(data), 8) and set(chosen) <= {"straight", "bent"}
     assert (params[np.flatnonzero(chosen == "straight"), 6] == 0).all()
+
+
+def test_data_fingerprint_tells_data_apart() -> None:
+    from dsq.train.datasets import fingerprint
+
+    a = torch.zeros(4, 3)
+    b = a.clone()
+    b[2, 1] = 1e-6
+    assert fingerprint(a) == fingerprint(a.clone()) and fingerprint(a) != fingerprint(b)
+    assert fingerprint(a) != fingerprint(a.reshape(3, 4))

@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import hashlib
 import json
 from dataclasses import dataclass
 from pathlib import Path
@@ -70,6 +71,15 @@ def load_fit(shards: Path, split: str) -> FitData:
         np.asarray(table.column("object_id").to_pylist()),
         column_fixed(table, "canonical_from_mesh").reshape(-1, 4, 4),
     )
+
+
+def fingerprint(*tensors: torch.Tensor) -> str:
+    """Content hash of training tensors, so a checkpoint is resumed only on the same data."""
+    digest = hashlib.sha256()
+    for t in tensors:
+        digest.update(str(tuple(t.shape)).encode())
+        digest.update(t.contiguous().numpy().tobytes())
+    return digest.hexdigest()
 
 
 def epoch_batches(size: int, batch_size: int, rng: np.random.Generator,

@@ -33,7 +33,7 @@ from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
-from dsq.train.datasets import FitData, balanced_weights, epoch_batches, load_fit
+from dsq.train.datasets import FitData, balanced_weights, epoch_batches, fingerprint, load_fit
 from dsq.train.loop import LoopConfig, run_epochs, write_curves
 from dsq.train.models import save_model
 from dsq.train.runtime import configure_threads, seed_everything, select_device
@@ -161,7 +161,8 @@ def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int
         return {"val_loss": float(loss), "val_radial_cm2": float(terms["radial_cm2"]), "val_iou": float(iou.mean())}
 
     loop = LoopConfig(cfg["epochs"], "val_iou", True, checkpoint,
-                      identity={"params": cfg, "seed": seed, "member": name, "train": len(train), "val": len(val)},
+                      identity={"params": cfg, "seed": seed, "member": name,
+                                "train": fingerprint(train.points, train.surface), "val": fingerprint(val.points, val.surface)},
                       progress=progress, name=f"train_fit[{name}]")
     result = run_epochs(net, optimiser, scheduler, batches, step, validation, loop)
     net.load_state_dict(result.best_state)

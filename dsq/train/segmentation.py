@@ -18,7 +18,7 @@ from dsq.config import Field, validate
 from dsq.nets.matching import matched_accuracy, matched_cross_entropy
 from dsq.nets.segmentation import SegmentationNet
 from dsq.seeding import rng_for
-from dsq.train.datasets import SegData, epoch_batches, load_seg
+from dsq.train.datasets import SegData, epoch_batches, fingerprint, load_seg
 from dsq.train.loop import LoopConfig, run_epochs, write_curves
 from dsq.train.models import save_model
 from dsq.train.runtime import configure_threads, seed_everything, select_device
@@ -107,7 +107,8 @@ def train_segmentation(params: dict[str, Any], shards: Path, model_path: Path, r
         return {"val_loss": result["loss"], "val_accuracy": result["accuracy"]}
 
     loop = LoopConfig(cfg["epochs"], "val_accuracy", True, checkpoint,
-                      identity={"params": cfg, "seed": seed, "train": len(train), "val": len(val)},
+                      identity={"params": cfg, "seed": seed, "train": fingerprint(train.points, train.labels),
+                                "val": fingerprint(val.points, val.labels)},
                       progress=progress, name="train_seg")
     result = run_epochs(net, optimiser, scheduler, batches, step, validation, loop)
     net.load_state_dict(result.best_state)
