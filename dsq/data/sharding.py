@@ -147,7 +147,7 @@ class SplitWriter:
             if self.pending_rows[split] or self.written[split] == 0:
                 if not self.pending[split]:
                     self.pending[split] = [self.schema.empty_table()]
-                self._flush(split, max(self.pending_rows[split], 0))
+                self._flush(split, self.pending_rows[split])
 
 
 def read_objects_table(objects_dir: Path) -> list[dict[str, Any]]:
