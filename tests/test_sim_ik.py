@@ -115,3 +115,38 @@ def test_solves_in_a_scene_model_with_other_joints_held() -> None:
     # The answer holds with the fingers and the object where they are (they were frozen).
     dp, dr = ik.pose_errors(panda.grip_pose(data), target)
     assert dp <= POS_TOL and dr <= ROT_TOL
+
+
+def _top_down(x: float, y: float, z: float, yaw: float = 0.4) -> np.ndarray:
+    c, s = np.cos(yaw), np.sin(yaw)
+    pose = np.eye(4)
+    pose[:3, :3] = np.diag([1.0, -1.0, -1.0]) @ np.array([[c, -s, 0], [s, c, 0], [0, 0, 1]])
+    pose[:3, 3] = [x, y, z]
+    return pose
+
+
+def test_straight_line_waypoints_lie_on_the_line(model: mujoco.MjModel) -> None:
+    start, end = _top_down(0.5, 0.05, 0.2), _top_down(0.45, -0.02, 0.09)
+    q0 = ik.solve_ik(model, start).q
+    path = ik.straight_line_path(model, start, end, q0, 0.02)
+    length = np.linalg.norm(end[:3, 3] - start[:3, 3])
+    assert path is not None and len(path) == int(np.ceil(length / 0.02))
+    direction = (end[:3, 3] - start[:3, 3]) / length
+    travelled = []
+    for q in path:
+        reached = forward(model, q)
+        offset = reached[:3, 3] - start[:3, 3]
+        # Within the IK tolerance of the line, at the start's orientation.
+        assert np.linalg.norm(offset - (offset @ direction) * direction) <= POS_TOL
+        assert ik.pose_errors(reached, start)[1] <= ROT_TOL
+        travelled.append(offset @ direction)
+    assert np.all(np.diff(travelled) > 0.0) and np.max(np.diff(travelled)) <= 0.02 + 2 * POS_TOL
+    assert ik.pose_errors(forward(model, path[-1]), end)[0] <= POS_TOL
+
+
+def test_straight_line_out_of_reach_is_none_and_bad_spacing_is_refused(model: mujoco.MjModel) -> None:
+    start = _top_down(0.5, 0.0, 0.2)
+    q0 = ik.solve_ik(model, start).q
+    assert ik.straight_line_path(model, start, _top_down(1.4, 0.0, 0.2), q0, 0.1) is None
+    with pytest.raises(ValueError, match="spacing"):
+        ik.straight_line_path(model, start, start, q0, 0.0)

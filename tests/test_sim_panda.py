@@ -9,7 +9,7 @@ import mujoco
 import numpy as np
 import pytest
 
-from dsq.sim import motion, panda
+from dsq.sim import ik, motion, panda
 
 
 @pytest.fixture(scope="module")
@@ -139,3 +139,27 @@ def test_drive_arm_to_a_target_configuration(model: mujoco.MjModel) -> None:
     reached = motion.move_arm(model, data, target, duration=2.0)
     np.testing.assert_allclose(reached, target, atol=1e-3)
     assert np.abs(data.qvel[panda.arm_dof_indices(model)]).max() < 1e-2
+
+
+def test_following_straight_line_waypoints_keeps_the_hand_on_the_line(model: mujoco.MjModel) -> None:
+    start, end = np.eye(4), np.eye(4)
+    start[:3, :3] = end[:3, :3] = np.diag([1.0, -1.0, -1.0])  # top-down
+    start[:3, 3], end[:3, 3] = [0.42, 0.12, 0.25], [0.48, -0.02, 0.08]
+    q0 = ik.solve_ik(model, start).q
+    path = ik.straight_line_path(model, start, end, q0, 0.02)
+    data = mujoco.MjData(model)
+    panda.set_configuration(model, data, q0, 0.08)
+    direction = (end[:3, 3] - start[:3, 3]) / np.linalg.norm(end[:3, 3] - start[:3, 3])
+    worst = []
+
+    def off_line(d: mujoco.MjData) -> None:
+        offset = panda.grip_pose(d)[:3, 3] - start[:3, 3]
+        worst.append(np.linalg.norm(offset - (offset @ direction) * direction))
+
+    reached = motion.follow_path(model, data, path, 1.0, 0.3, off_line)
+    # The servos track every step of the way: never more than 3 mm off the line.
+    assert len(worst) >= 1.2 / model.opt.timestep and max(worst) < 3e-3
+    assert ik.pose_errors(panda.grip_pose(data), end)[0] < 3e-3
+    np.testing.assert_allclose(reached, motion.arm_configuration(model, data))
+    with pytest.raises(ValueError, match="waypoint"):
+        motion.follow_path(model, data, [], 1.0)

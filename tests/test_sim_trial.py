@@ -13,7 +13,8 @@ import trimesh
 from dsq.objects.primitives import Primitive, primitive_dsq
 from dsq.sim.collision import geometry_from_parts
 from dsq.sim.grasp_stage import summarise_trials, trial_jobs, wilson_interval
-from dsq.sim.trial import GRASPABLE_WIDTH, TrialSettings, placement, run_trial
+from dsq.sim.trial import (GRASPABLE_WIDTH, RELEASE_CLEARANCE, TrialSettings, carry_height, placement, run_trial,
+                           trial_scene_config)
 from dsq.sim.trial_log import TrialLogger, read_trial_log
 from dsq.sim.trial_objects import TrialObject
 from dsq.shape.surface import dsq_mesh
@@ -71,6 +72,37 @@ def test_a_ground_truth_trial_on_a_box_succeeds_and_its_log_reads_back(tmp_path:
     # The object ends where the log says: in the bin, well away from where it started.
     assert np.linalg.norm(back.object_poses.poses[-1][:2, 3] - back.object_poses.poses[0][:2, 3]) > 0.3
     assert [e[1] for e in back.events][:2] == ["place", "perceive"]
+
+
+def test_carry_height_clears_the_rim_with_what_hangs_below_the_hand() -> None:
+    settings, cfg = TrialSettings(), trial_scene_config()
+    # A low grasp: the usual carry height.
+    assert carry_height(cfg.table_top + 0.03, cfg, settings) == pytest.approx(cfg.table_top + settings.carry_height)
+    # A grasp 25 cm up a standing object: it hangs 25 cm below the hand, and clears the rim.
+    grasp_z = cfg.table_top + 0.25
+    assert carry_height(grasp_z, cfg, settings) == pytest.approx(grasp_z + cfg.bin_height + RELEASE_CLEARANCE)
+
+
+def test_a_tall_object_grasped_near_its_top_is_carried_over_the_rim(tmp_path: Path) -> None:
+    part = primitive_dsq(Primitive("cylinder", {"radius": 0.025, "height": 0.22}))
+    mesh = dsq_mesh(part, 8)
+    vertices = np.asarray(mesh.vertices)
+    log_path = tmp_path / "tall.mcap"
+    meta = {"trial_id": "t", "object": "can", "class": "cylinder", "set": "test", "method": "gt", "seed": 1}
+    settings = TrialSettings()
+    with TrialLogger(log_path, meta) as log:  # seed 1 stands it upright (checked below)
+        result = run_trial(geometry_from_parts([part]), vertices, [part], "gt", np.random.default_rng(1), settings,
+                           _true_parts_perception, None, None, log)
+    assert abs(result.settled_pose[2, 2]) > 0.99, "the test needs the cylinder standing"
+    assert result.success, result.failure_stage
+    cfg = settings.scene
+    poses = read_trial_log(log_path).object_poses.poses
+    centres = poses[:, :2, 3]
+    lowest = np.array([(vertices @ p[:3, :3].T + p[:3, 3])[:, 2].min() for p in poses])
+    entering = np.flatnonzero(np.all(np.abs(centres - np.asarray(cfg.bin_center)) <=
+                                     np.asarray(cfg.bin_half) + cfg.bin_wall + 0.025, axis=1))[0]
+    # When it first comes over the wall it is well above the rim (it used to hit it and drop).
+    assert lowest[entering] > cfg.table_top + cfg.bin_height + 0.5 * RELEASE_CLEARANCE
 
 
 def test_jobs_share_placements_across_methods(tmp_path: Path) -> None:

@@ -8,6 +8,8 @@ solves mink's QP (a frame task, a low-weight posture task pulling towards the st
 configuration, and the URDF's joint limits as a ``ConfigurationLimit``) and integrates
 the step; a start that converges within the tolerances is returned. Poses beyond the
 arm's reach are rejected before any iteration by :func:`clearly_unreachable`.
+:func:`straight_line_path` chains solves into waypoints along a Cartesian line (approach,
+lift, carry).
 """
 
 from __future__ import annotations
@@ -16,6 +18,8 @@ from typing import NamedTuple, Sequence
 
 import mink
 import mujoco
+import math
+
 import numpy as np
 
 from dsq.sim import panda
@@ -133,3 +137,26 @@ def solve_ik(
         if dp + dr < best.position_error + best.orientation_error:
             best = IKResult(None, dp, dr)
     return best
+
+
+def straight_line_path(model: mujoco.MjModel, start: np.ndarray, end: np.ndarray, q_start: np.ndarray,
+                       spacing: float, base_qpos: np.ndarray | None = None) -> list[np.ndarray] | None:
+    """IK waypoints (each (7,)) that move the grip site from ``start`` (4, 4) to the position of
+    ``end`` (4, 4) along a straight line at ``start``'s orientation, at most ``spacing`` m
+    apart, each solve seeded by the previous one (from ``q_start``); the last reaches ``end``.
+    None when a waypoint is out of reach. Executed one after the other
+    (:func:`dsq.sim.motion.follow_path`), they keep the hand within millimetres of the line;
+    one joint-space move between the ends can bow away from it by centimetres."""
+    if not spacing > 0.0:
+        raise ValueError(f"waypoint spacing must be positive, got {spacing}")
+    length = float(np.linalg.norm(end[:3, 3] - start[:3, 3]))
+    count = max(1, math.ceil(length / spacing))
+    path, q = [], q_start
+    for f in np.arange(1, count + 1) / count:
+        waypoint = start.copy()
+        waypoint[:3, 3] = (1.0 - f) * start[:3, 3] + f * end[:3, 3]
+        q = solve_ik(model, waypoint, [q], base_qpos=base_qpos).q
+        if q is None:
+            return None
+        path.append(q)
+    return path

@@ -7,7 +7,7 @@ randomness, so the same calls on the same state give the same result. Functions 
 
 from __future__ import annotations
 
-from typing import Callable, Optional
+from typing import Callable, Optional, Sequence
 
 import mujoco
 import numpy as np
@@ -62,6 +62,25 @@ def move_arm(
     for s in np.arange(1, n + 1) / n:
         data.ctrl[act] = q0 + s * (q1 - q0)
         _step(model, data, observer)
+    hold(model, data, settle_time, observer)
+    return arm_configuration(model, data)
+
+
+def follow_path(
+    model: mujoco.MjModel,
+    data: mujoco.MjData,
+    path: Sequence[np.ndarray],
+    duration: float,
+    settle_time: float = 0.0,
+    observer: Observer = None,
+) -> np.ndarray:
+    """Drive the arm through the waypoints ``path`` (each (7,)) one after the other
+    (:func:`move_arm`), in ``duration`` s shared equally, then hold the last for
+    ``settle_time`` s. Returns the reached configuration (7,)."""
+    if len(path) == 0:
+        raise ValueError("follow_path needs at least one waypoint")
+    for q in path:
+        move_arm(model, data, q, duration / len(path), 0.0, observer)
     hold(model, data, settle_time, observer)
     return arm_configuration(model, data)
 

@@ -15,14 +15,17 @@ Sequence, with the failure stage recorded where it stops:
    No candidate: ``no_grasp``.
 4. **Reach.** The ranked grasps are tried in order (each also turned half a turn about its
    approach axis, the same grasp for a parallel gripper) until inverse kinematics (mink)
-   reaches the pre-grasp, grasp, lift and carry poses; none: ``unreachable``.
+   reaches the pre-grasp and every waypoint of the straight-line moves that follow; none:
+   ``unreachable``.
 5. **Execute.** Open, move to the pre-grasp (``pregrasp`` m back along the approach),
-   approach (the object pushed more than ``push_tolerance``: ``collision_on_approach``),
-   close, lift ``lift`` m (not held by both fingers, or not lifted: ``slipped_on_lift``),
-   carry over the bin — the object's centre over the bin's centre, its lowest point
-   :data:`RELEASE_CLEARANCE` above the rim, from where it actually hangs in the hand — (let
-   go on the way: ``dropped_in_transit``), open and wait; success when the object rests
-   inside the bin, else ``missed_bin``.
+   approach along a straight line (the object pushed more than ``push_tolerance``:
+   ``collision_on_approach``), close, lift ``lift`` m straight up (not held by both fingers,
+   or not lifted: ``slipped_on_lift``), rise until the object clears the bin's rim
+   (:func:`carry_height`), carry straight across to over the bin (let go on the way:
+   ``dropped_in_transit``), lower it into the bin — its centre over the bin's centre, its
+   lowest point :data:`RELEASE_CLEARANCE` above the floor, from where it actually hangs in
+   the hand — open and wait; success when the object rests inside the bin, else
+   ``missed_bin``.
 """
 
 from __future__ import annotations
@@ -41,7 +44,7 @@ from dsq.grasp.selection import Grasp, plan_grasps
 from dsq.shape.primitive import DSQ
 from dsq.sim import motion, panda
 from dsq.sim.collision import ObjectGeometry
-from dsq.sim.ik import pose_errors, solve_ik
+from dsq.sim.ik import pose_errors, solve_ik, straight_line_path
 from dsq.sim.scene import (FIXED_CAMERA, HAND_CAMERA, Scene, SceneConfig, build_scene, camera_pose, object_pose,
                            set_object_pose, settle)
 
@@ -65,8 +68,12 @@ def trial_scene_config(density: float = 500.0) -> SceneConfig:
                        object_friction=OBJECT_FRICTION, object_condim=6)
 
 
-#: IK waypoints of the straight-line carry to the bin.
-CARRY_WAYPOINTS = 6
+#: Largest step (m) between the IK waypoints of a straight-line move: near the object (approach,
+#: lift) a joint-space move between two distant waypoints bows sideways by centimetres and
+#: knocks over a slender object.
+WAYPOINT_SPACING = 0.02
+#: Largest step (m) between the waypoints of the carry, in free space above the table.
+CARRY_SPACING = 0.08
 #: How far (m) the object may move in the hand and still count as held.
 HELD_DRIFT = 0.02
 #: Standard deviation (rad/s) of the spin that tests a resting pose for stability.
@@ -176,51 +183,70 @@ def _shifted(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
 
 @dataclass
 class _Plan:
+    """A reachable grasp: its pose (as executed) and the IK waypoints (each (7,)) of every move."""
+
     grasp: Grasp
     pose: np.ndarray
     q_pre: np.ndarray
-    q_grasp: np.ndarray
-    q_lift: np.ndarray
-    q_carry: np.ndarray
+    approach_path: list[np.ndarray]
+    lift_path: list[np.ndarray]
     carry_path: list[np.ndarray]
+
+    @property
+    def q_lift(self) -> np.ndarray:
+        return self.lift_path[-1]
+
+    @property
+    def q_carry(self) -> np.ndarray:
+        return self.carry_path[-1]
+
+
+def carry_height(grasp_z: float, scene_config: SceneConfig, settings: "TrialSettings") -> float:
+    """Height (m) of the grip site over the bin during the carry: ``settings.carry_height``
+    above the table, or higher when the object would otherwise clip the rim. The object rests
+    on the table when it is grasped, so it reaches ``grasp_z`` − table top below the grip; its
+    lowest point is kept :data:`RELEASE_CLEARANCE` above the rim."""
+    table = scene_config.table_top
+    return max(table + settings.carry_height, grasp_z + scene_config.bin_height + RELEASE_CLEARANCE)
 
 
 def _reachable(scene: Scene, grasps: Sequence[Grasp], settings: TrialSettings) -> _Plan | None:
-    """The first grasp (either way round about its approach axis) whose pre-grasp, grasp,
-    lift and carry poses all have IK solutions; each solve is seeded by the previous one so
-    the motions between them are short."""
+    """The first grasp (either way round about its approach axis) whose pre-grasp pose and
+    straight-line approach, lift, rise and carry all have IK solutions; each solve is seeded by
+    the previous one so the motions between them are short."""
     model, cfg = scene.model, settings.scene
     base = scene.data.qpos.copy()
     bin_xy = np.asarray(cfg.bin_center, dtype=np.float64)
     for grasp in grasps[: settings.max_attempts]:
         for turn in (0.0, math.pi):
             pose = grasp.pose @ _about_z(turn)
-            approach = pose[:3, 2]
-            pre = _shifted(pose, -settings.pregrasp * approach)
+            pre = _shifted(pose, -settings.pregrasp * pose[:3, 2])
             first = solve_ik(model, pre, base_qpos=base)
             if first.q is None:
                 continue
-            at = solve_ik(model, pose, [first.q], base_qpos=base)
-            if at.q is None:
+            approach = straight_line_path(model, pre, pose, first.q, WAYPOINT_SPACING, base)
+            if approach is None:
                 continue
-            lift = solve_ik(model, _shifted(pose, np.array([0.0, 0.0, settings.lift])), [at.q], base_qpos=base)
-            if lift.q is None:
+            lifted = _shifted(pose, np.array([0.0, 0.0, settings.lift]))
+            lift = straight_line_path(model, pose, lifted, approach[-1], WAYPOINT_SPACING, base)
+            if lift is None:
                 continue
-            # The carry follows a straight line at a constant orientation, through IK waypoints:
-            # one joint-space move could swing the hand and tip a long object out of it.
-            start = _shifted(pose, np.array([0.0, 0.0, settings.lift]))
-            end = np.array([bin_xy[0], bin_xy[1], cfg.table_top + settings.carry_height])
-            path, q = [], lift.q
-            for f in np.linspace(0.0, 1.0, CARRY_WAYPOINTS + 1)[1:]:
-                waypoint = start.copy()
-                waypoint[:3, 3] = (1.0 - f) * start[:3, 3] + f * end
-                q = solve_ik(model, waypoint, [q], base_qpos=base).q
-                if q is None:
-                    break
-                path.append(q)
-            if q is None:
+            # Up, then across at a constant orientation: a long object hanging from the hand
+            # clears the bin's rim, and one joint-space move could swing it out of the hand.
+            height = carry_height(float(pose[2, 3]), cfg, settings)
+            risen = lifted.copy()
+            risen[2, 3] = max(height, lifted[2, 3])
+            over_bin = risen.copy()
+            over_bin[:2, 3] = bin_xy
+            rise: list[np.ndarray] | None = []
+            if risen[2, 3] > lifted[2, 3]:
+                rise = straight_line_path(model, lifted, risen, lift[-1], CARRY_SPACING, base)
+            if rise is None:
                 continue
-            return _Plan(grasp, pose, first.q, at.q, lift.q, path[-1], path)
+            across = straight_line_path(model, risen, over_bin, (rise or lift)[-1], CARRY_SPACING, base)
+            if across is None:
+                continue
+            return _Plan(grasp, pose, first.q, approach, lift, rise + across)
     return None
 
 
@@ -362,7 +388,7 @@ def run_trial(
     motion.set_gripper(model, data, min(plan.grasp.opening + 0.01, panda.MAX_WIDTH), 0.3, recorder)
     motion.move_arm(model, data, plan.q_pre, 1.5, 0.2, recorder)
     before = object_pose(scene)
-    motion.move_arm(model, data, plan.q_grasp, 0.8, 0.1, recorder)
+    motion.follow_path(model, data, plan.approach_path, 0.8, 0.1, recorder)
     after = object_pose(scene)
     pushed = np.linalg.norm(after[:3, 3] - before[:3, 3]) > settings.push_tolerance or \
         pose_errors(before, after)[1] > math.radians(20.0)
@@ -380,14 +406,12 @@ def run_trial(
         drift = float(np.linalg.norm(_in_hand(scene)[:3, 3] - in_hand[:3, 3]))
         return motion.held_by_both_fingers(model, data, body) or drift < HELD_DRIFT
 
-    motion.move_arm(model, data, plan.q_lift, 1.0, 0.2, recorder)
+    motion.follow_path(model, data, plan.lift_path, 1.0, 0.2, recorder)
     lifted = object_pose(scene)[2, 3] - z0
     if not held() or lifted < 0.5 * settings.lift:
         event("lift", f"not held (raised {lifted:.3f} m)")
         return finish(False, "slipped_on_lift", plan_ms, estimate_ms, len(grasps), chosen, dsqs, len(points))
-    for q in plan.carry_path:
-        motion.move_arm(model, data, q, 2.0 / len(plan.carry_path), 0.0, recorder)
-    motion.hold(model, data, 0.2, recorder)
+    motion.follow_path(model, data, plan.carry_path, 2.0, 0.2, recorder)
     if not held() or object_pose(scene)[2, 3] < z0 + 0.5 * settings.lift:
         event("carry", "dropped on the way")
         return finish(False, "dropped_in_transit", plan_ms, estimate_ms, len(grasps), chosen, dsqs, len(points))
