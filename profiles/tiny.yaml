@@ -50,7 +50,7 @@ train_fit:
   k: 16
   embedding: 256
   head: [256, 128]
-  epochs: 25
+  epochs: 12
   samples_per_epoch: 0
   batch_size: 32
   lr: 0.002
