@@ -38,7 +38,7 @@ from dsq.grasp.hand import (
     load_panda_hand,
     table_collisions,
 )
-from dsq.grasp.selection import TIE_WEIGHT, Grasp, grasp_scores, rank, unit
+from dsq.grasp.selection import TIE_WEIGHT, Grasp, first_passing, grasp_scores, grasps_from, rank, unit
 
 #: Neighbourhood of the normal estimate: radius (m) and at most this many neighbours.
 NORMAL_RADIUS = 0.01
@@ -245,30 +245,14 @@ def plan_raw_grasps(
         return []
     openings = grasp_openings(candidates.widths, hand, clearance)
     scores = grasp_scores(candidates.poses, candidates.quality, normal, tie_weight, max_angle)
-    order = rank(scores)
-    low = table_collisions(hand, candidates.poses[order], openings[order], table_point, normal, table_margin)
-    order = order[~low]
-    kept: list[np.ndarray] = []
-    found = 0
-    for start in range(0, len(order), 2 * max_checked):  # best first, only as far as needed
-        chunk = order[start : start + 2 * max_checked]
-        hit = points_in_hand(hand, candidates.poses[chunk], openings[chunk], points, point_tolerance)
-        chunk = chunk[~hit]
-        kept.append(chunk)
-        found += len(chunk)
-        if found >= max_checked:
-            break
-    order = np.concatenate(kept)[:max_checked] if kept else order[:0]
+
+    def passes(chunk: np.ndarray) -> np.ndarray:
+        poses, widths = candidates.poses[chunk], openings[chunk]
+        ok = ~table_collisions(hand, poses, widths, table_point, normal, table_margin)
+        ok[ok] = ~points_in_hand(hand, poses[ok], widths[ok], points, point_tolerance)
+        return ok
+
+    order = first_passing(rank(scores), passes, max_checked)
     if max_grasps is not None:
         order = order[:max_grasps]
-    return [
-        Grasp(
-            candidates.poses[i].copy(),
-            float(candidates.widths[i]),
-            float(openings[i]),
-            float(scores[i]),
-            float(candidates.quality[i]),
-            candidates.contacts[i].copy(),
-        )
-        for i in order
-    ]
+    return grasps_from(candidates, openings, scores, order)

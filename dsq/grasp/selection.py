@@ -19,7 +19,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Any, Sequence
+from typing import Any, Callable, Sequence
 
 import numpy as np
 
@@ -101,6 +101,40 @@ def rank(scores: np.ndarray) -> np.ndarray:
     return np.argsort(-np.asarray(scores), kind="stable")
 
 
+def first_passing(order: np.ndarray, passes: Callable[[np.ndarray], np.ndarray], limit: int) -> np.ndarray:
+    """The first ``limit`` indices of ``order`` (g,) that pass: ``passes(chunk)`` gives the
+    boolean mask (c,) of a chunk (c,) of indices. Walks ``order`` in chunks of 2 · ``limit``,
+    so that only about as many candidates are tested as needed (a handful of chunks at most:
+    the best-scoring candidates usually suffice)."""
+    kept: list[np.ndarray] = []
+    found = 0
+    for start in range(0, len(order), 2 * limit):
+        chunk = order[start : start + 2 * limit]
+        chunk = chunk[passes(chunk)]
+        kept.append(chunk)
+        found += len(chunk)
+        if found >= limit:
+            break
+    return np.concatenate(kept)[:limit] if kept else order[:0]
+
+
+def grasps_from(candidates: GraspCandidates, openings: np.ndarray, scores: np.ndarray, order: np.ndarray
+                ) -> list[Grasp]:
+    """The :class:`Grasp` of each candidate index in ``order``, with its finger ``openings``
+    (g,) and ``scores`` (g,)."""
+    return [
+        Grasp(
+            candidates.poses[i].copy(),
+            float(candidates.widths[i]),
+            float(openings[i]),
+            float(scores[i]),
+            float(candidates.quality[i]),
+            candidates.contacts[i].copy(),
+        )
+        for i in order
+    ]
+
+
 def _prefiltered(
     candidates: GraspCandidates,
     openings: np.ndarray,
@@ -113,21 +147,15 @@ def _prefiltered(
     limit: int,
 ) -> np.ndarray:
     """The first ``limit`` indices of ``order`` (g,) that pass the cheap, vectorised tests:
-    the table (exact) and object samples inside the links' inscribed boxes (sound). Walks
-    ``order`` in chunks so that only as many candidates are tested as needed."""
-    kept: list[np.ndarray] = []
-    found = 0
-    # A handful of chunks at most: the best-scoring candidates usually suffice.
-    for start in range(0, len(order), 2 * limit):
-        chunk = order[start : start + 2 * limit]
+    the table (exact) and object samples inside the links' inscribed boxes (sound)."""
+
+    def passes(chunk: np.ndarray) -> np.ndarray:
         poses, widths = candidates.poses[chunk], openings[chunk]
         ok = ~table_collisions(hand, poses, widths, table_point, table_normal, table_margin)
         ok[ok] = ~certain_collisions(hand, poses[ok], widths[ok], surface_points)
-        kept.append(chunk[ok])
-        found += int(ok.sum())
-        if found >= limit:
-            break
-    return np.concatenate(kept)[:limit] if kept else order[:0]
+        return ok
+
+    return first_passing(order, passes, limit)
 
 
 def plan_grasps(
@@ -183,14 +211,4 @@ def plan_grasps(
     order = order[~collider.collisions(candidates.poses[order], openings[order])]
     if max_grasps is not None:
         order = order[:max_grasps]
-    return [
-        Grasp(
-            candidates.poses[i].copy(),
-            float(candidates.widths[i]),
-            float(openings[i]),
-            float(scores[i]),
-            float(candidates.quality[i]),
-            candidates.contacts[i].copy(),
-        )
-        for i in order
-    ]
+    return grasps_from(candidates, openings, scores, order)
