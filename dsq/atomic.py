@@ -3,11 +3,12 @@
 from __future__ import annotations
 
 import contextlib
+import json
 import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Iterator
+from typing import Any, Iterator
 
 
 def _umask() -> int:
@@ -59,3 +60,19 @@ def atomic_dir(final: str | Path) -> Iterator[Path]:
     finally:
         if tmp.exists():
             shutil.rmtree(tmp)
+
+
+def write_json(data: Any, final: str | Path) -> None:
+    """``data`` as JSON (indented, keys sorted, a final newline) at ``final``, atomically."""
+    with atomic_file(final) as tmp:
+        tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
+
+
+def save_png(fig: Any, final: str | Path, dpi: int = 90) -> None:
+    """A matplotlib figure, laid out tight, as a PNG at ``final`` (atomically); then closed."""
+    import matplotlib.pyplot as plt
+
+    fig.tight_layout()
+    with atomic_file(final) as tmp:
+        fig.savefig(tmp, format="png", dpi=dpi)
+    plt.close(fig)

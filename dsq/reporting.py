@@ -7,7 +7,7 @@ import json
 from pathlib import Path
 from typing import Any
 
-from dsq.atomic import atomic_file
+from dsq.atomic import atomic_file, write_json
 from dsq.eval.figures import LABELS, TITLES
 from dsq.eval.tables import TABLE_METHODS, read_csv
 from dsq.eval.thesis import load_thesis, thesis_value
@@ -272,6 +272,5 @@ def write_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> di
     text, metrics = build_report(reports, thesis_path, params)
     with atomic_file(reports / "REPORT.md") as tmp:
         tmp.write_text(text)
-    with atomic_file(reports / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_json(metrics, reports / "metrics.json")
     return metrics

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dsq.atomic import atomic_file
+from dsq.atomic import save_png
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface
 
@@ -49,7 +49,4 @@ def cloud_and_shapes_png(points: np.ndarray, dsqs: Sequence[DSQ], path: str | Pa
             ax.legend(loc="upper left", fontsize=7, markerscale=4)
     if title:
         fig.suptitle(title)
-    fig.tight_layout()
-    with atomic_file(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=90)
-    plt.close(fig)
+    save_png(fig, path)

@@ -10,7 +10,7 @@ import numpy as np
 import pytest
 import yaml
 
-from dsq.atomic import atomic_dir, atomic_file
+from dsq.atomic import atomic_dir, atomic_file, save_png, write_json
 from dsq.config import Field, ParamError, load_params, validate
 from dsq.data.sharding import FIELDS as SHARD_FIELDS
 from dsq.objects.synthesis import FIELDS as SYNTH_FIELDS
@@ -97,6 +97,29 @@ def test_atomic_file_leaves_nothing_on_failure(tmp_path: Path) -> None:
     with atomic_file(target) as tmp:
         tmp.write_text("new")
     assert target.read_text() == "new"
+
+
+def test_write_json_and_save_png_write_whole_files(tmp_path: Path) -> None:
+    import json
+
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    write_json({"b": [1, 2.5], "a": {"z": None}}, tmp_path / "m.json")
+    text = (tmp_path / "m.json").read_text()
+    assert json.loads(text) == {"a": {"z": None}, "b": [1, 2.5]}
+    assert text.index('"a"') < text.index('"b"') and text.endswith("}\n")
+    with pytest.raises(TypeError):
+        write_json({"x": object()}, tmp_path / "bad.json")
+    assert not (tmp_path / "bad.json").exists()
+    fig, ax = plt.subplots()
+    ax.plot([0, 1], [1, 0])
+    save_png(fig, tmp_path / "f.png", dpi=40)
+    assert (tmp_path / "f.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    assert not plt.fignum_exists(fig.number)
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["f.png", "m.json"]
 
 
 def test_atomic_dir_replaces_only_when_complete(tmp_path: Path) -> None:

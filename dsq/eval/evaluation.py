@@ -217,9 +217,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
              thesis_path: Path, root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
     objects.csv, metrics.json, figures/} and return the metrics."""
-    import json
-
-    from dsq.atomic import atomic_dir, atomic_file
+    from dsq.atomic import atomic_dir, write_json
     from dsq.eval import figures, tables
     from dsq.eval.samples import test_samples
     from dsq.eval.thesis import load_thesis
@@ -262,6 +260,5 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
         "hardware": describe(),
         "profile": params.get("profile", ""),
     }
-    with atomic_file(out_dir / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_json(metrics, out_dir / "metrics.json")
     return metrics

@@ -8,7 +8,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dsq.atomic import atomic_file
+from dsq.atomic import save_png
 from dsq.eval.samples import EvalSample
 from dsq.eval.tables import TABLE_METHODS
 from dsq.eval.thesis import thesis_value
@@ -62,10 +62,7 @@ def iou_bars(summaries: dict[str, list[dict[str, Any]]], thesis: dict[str, Any],
         ax.set_title(f"{TITLES[table]} ({rows[-1]['count']} samples)")
         ax.grid(axis="y", alpha=0.3)
         ax.legend(fontsize=8, ncol=len(bars), loc="upper left")
-    fig.tight_layout()
-    with atomic_file(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=90)
-    plt.close(fig)
+    save_png(fig, path)
 
 
 def _surface_of(dsqs: Sequence[DSQ], count: int) -> list[np.ndarray]:
@@ -121,7 +118,4 @@ def gallery(samples: Sequence[EvalSample], rows: Sequence[dict[str, Any]], table
             ax.view_init(elev + 15.0, azim + 60.0)  # well off the camera axis, so the unseen side shows
             ax.set_axis_off()
             ax.set_title(f"{s.cls}: {title}" if j == 0 else title, fontsize=7)
-    fig.tight_layout()
-    with atomic_file(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=80)
-    plt.close(fig)
+    save_png(fig, path, dpi=80)

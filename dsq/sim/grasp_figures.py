@@ -7,7 +7,7 @@ from typing import Any, Sequence
 
 import numpy as np
 
-from dsq.atomic import atomic_file
+from dsq.atomic import save_png
 
 LABELS = {"sdsfn": "SDSFN (ours)", "gt": "ground truth (upper bound)", "raw": "raw points", "optim": "optimisation"}
 
@@ -39,7 +39,4 @@ def success_bars(rows: Sequence[dict[str, Any]], methods: Sequence[str], path: P
     ax.set_title("Simulated pick-and-place: success per object (Wilson 95 % intervals)")
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, ncol=len(methods), loc="lower left")
-    fig.tight_layout()
-    with atomic_file(path) as tmp:
-        fig.savefig(tmp, format="png", dpi=90)
-    plt.close(fig)
+    save_png(fig, path)

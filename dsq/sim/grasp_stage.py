@@ -228,12 +228,10 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
                     root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``grasp``: write ``out_dir``/{trials.parquet, summary.csv, failures.csv,
     metrics.json, success.png, logs/} and return the metrics."""
-    import json
-
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from dsq.atomic import atomic_dir, atomic_file
+    from dsq.atomic import atomic_dir, atomic_file, write_json
     from dsq.eval.tables import write_csv
     from dsq.hardware import describe
     from dsq.sim.grasp_figures import success_bars
@@ -273,6 +271,5 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
         "hardware": describe(),
         "profile": params.get("profile", ""),
     }
-    with atomic_file(out_dir / "metrics.json") as tmp:
-        tmp.write_text(json.dumps(metrics, indent=2, sort_keys=True) + "\n")
+    write_json(metrics, out_dir / "metrics.json")
     return metrics
