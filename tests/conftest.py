@@ -100,3 +100,21 @@ def tiny_repo(tmp_path_factory: pytest.TempPathFactory) -> Path:
     run = run_in([sys.executable, "-m", "dvc", "repro"], repo)
     assert run.returncode == 0, run.stdout[-3000:] + run.stderr[-3000:]
     return repo
+
+
+#: Top-down gripper rotation: approach z = −world z, closing y = world x, x = y × z.
+TOP_DOWN = np.column_stack([np.cross([1.0, 0, 0], [0, 0, -1.0]), [1.0, 0, 0], [0, 0, -1.0]])
+#: Side approach along world +y, closing along world x.
+SIDE = np.column_stack([np.cross([1.0, 0, 0], [0, 1.0, 0]), [1.0, 0, 0], [0, 1.0, 0]])
+
+
+def rigid(rotation: np.ndarray, origin: list[float] | np.ndarray) -> np.ndarray:
+    """The (4, 4) pose of ``rotation`` (3, 3) and ``origin`` (3,)."""
+    pose = np.eye(4)
+    pose[:3, :3], pose[:3, 3] = rotation, origin
+    return pose
+
+
+def box_on_table(sx: float, sy: float, sz: float) -> DSQ:
+    """A box of sides ``sx``, ``sy``, ``sz`` (m) resting on the table z = 0 (e = 0.1: the §2 box)."""
+    return DSQ.from_named(pose=rigid(np.eye(3), [0, 0, sz / 2]), a1=sx / 2, a2=sy / 2, a3=sz / 2, e1=0.1, e2=0.1)

@@ -12,24 +12,11 @@ import pytest
 from dsq.grasp.hand import ObjectCollider, load_panda_hand, table_collisions
 from dsq.grasp.selection import grasp_scores, plan_grasps, rank, unit
 from dsq.shape.primitive import DSQ
-
-TOP_DOWN = np.column_stack([np.cross([1.0, 0, 0], [0, 0, -1.0]), [1.0, 0, 0], [0, 0, -1.0]])
-SIDE = np.column_stack([np.cross([1.0, 0, 0], [0, 1.0, 0]), [1.0, 0, 0], [0, 1.0, 0]])
-
-
-def _pose(rotation: np.ndarray, origin: list[float] | np.ndarray) -> np.ndarray:
-    pose = np.eye(4)
-    pose[:3, :3], pose[:3, 3] = rotation, origin
-    return pose
-
-
-def _box_on_table(sx: float, sy: float, sz: float) -> DSQ:
-    pose = _pose(np.eye(3), [0, 0, sz / 2])
-    return DSQ.from_named(pose=pose, a1=sx / 2, a2=sy / 2, a3=sz / 2, e1=0.1, e2=0.1)
+from tests.conftest import SIDE, TOP_DOWN, box_on_table, rigid
 
 
 def test_top_down_ranks_above_side_at_equal_quality() -> None:
-    poses = np.stack([_pose(SIDE, [0, 0, 0]), _pose(TOP_DOWN, [0, 0, 0])])
+    poses = np.stack([rigid(SIDE, [0, 0, 0]), rigid(TOP_DOWN, [0, 0, 0])])
     scores = grasp_scores(poses, np.array([0.99, 0.99]), [0, 0, 1])
     assert scores[1] > scores[0]
     assert list(rank(scores)) == [1, 0]
@@ -42,16 +29,16 @@ def test_quality_breaks_ties_but_does_not_beat_top_down() -> None:
     c, s = math.cos(math.radians(45)), math.sin(math.radians(45))
     tilt = np.array([[1, 0, 0], [0, c, -s], [0, s, c]])
     poses = np.stack([
-        _pose(TOP_DOWN, [0, 0, 0]),                        # top-down, poorer contacts
-        _pose(TOP_DOWN, [0, 0, 0]),                        # top-down, better contacts
-        _pose(tilt @ TOP_DOWN, [0, 0, 0]),                 # tilted 45°, perfect contacts
+        rigid(TOP_DOWN, [0, 0, 0]),                        # top-down, poorer contacts
+        rigid(TOP_DOWN, [0, 0, 0]),                        # top-down, better contacts
+        rigid(tilt @ TOP_DOWN, [0, 0, 0]),                 # tilted 45°, perfect contacts
     ])
     scores = grasp_scores(poses, np.array([0.97, 0.999, 1.0]), [0, 0, 1])
     assert list(rank(scores)) == [1, 0, 2]
     # The table normal defines "down": on a wall (normal +y) a grasp approaching along −y wins.
     into_wall = SIDE @ np.diag([-1, 1, -1])  # approach −y, still a proper rotation
     wall = grasp_scores(
-        np.stack([_pose(TOP_DOWN, [0, 0, 0]), _pose(into_wall, [0, 0, 0])]), np.array([1.0, 1.0]), [0, 2, 0]
+        np.stack([rigid(TOP_DOWN, [0, 0, 0]), rigid(into_wall, [0, 0, 0])]), np.array([1.0, 1.0]), [0, 2, 0]
     )
     assert list(rank(wall)) == [1, 0]
     with pytest.raises(ValueError):
@@ -59,7 +46,7 @@ def test_quality_breaks_ties_but_does_not_beat_top_down() -> None:
 
 
 def test_plan_on_a_small_box_is_top_down_and_collision_free() -> None:
-    box = _box_on_table(0.04, 0.05, 0.06)
+    box = box_on_table(0.04, 0.05, 0.06)
     hand = load_panda_hand()
     grasps = plan_grasps([box], [0, 0, 0], [0, 0, 1], np.random.default_rng(0))
     assert len(grasps) > 0
@@ -79,9 +66,9 @@ def test_plan_on_a_small_box_is_top_down_and_collision_free() -> None:
 
 def test_no_grasp_on_a_box_wider_than_the_hand() -> None:
     rng = np.random.default_rng(1)
-    assert plan_grasps([_box_on_table(0.09, 0.1, 0.12)], [0, 0, 0], [0, 0, 1], rng) == []
+    assert plan_grasps([box_on_table(0.09, 0.1, 0.12)], [0, 0, 0], [0, 0, 1], rng) == []
     # A tall block one side of which fits: every grasp closes across that side.
-    grasps = plan_grasps([_box_on_table(0.09, 0.05, 0.12)], [0, 0, 0], [0, 0, 1], rng)
+    grasps = plan_grasps([box_on_table(0.09, 0.05, 0.12)], [0, 0, 0], [0, 0, 1], rng)
     assert grasps and all(abs(g.width - 0.05) < 2e-3 for g in grasps)
     assert all(abs(g.pose[:3, 1] @ [0, 1, 0]) > math.cos(math.radians(15)) for g in grasps)
 
@@ -89,18 +76,18 @@ def test_no_grasp_on_a_box_wider_than_the_hand() -> None:
 def test_flat_object_on_the_table_only_gets_grasps_above_it() -> None:
     """A 3 cm high slab 9 cm wide: the only fitting width is the height, whose lower contact
     is on the table, so the fingers would go through it; nothing is returned."""
-    slab = _box_on_table(0.09, 0.09, 0.03)
+    slab = box_on_table(0.09, 0.09, 0.03)
     assert plan_grasps([slab], [0, 0, 0], [0, 0, 1], np.random.default_rng(2)) == []
 
 
 def test_planning_time_per_object() -> None:
     """A three-part object (bottle-like: body, shoulder, neck), after a warm-up. The target
     is 200 ms on one core; the assertion leaves room for a loaded test machine."""
-    body = DSQ.from_named(pose=_pose(np.eye(3), [0, 0, 0.05]), a1=0.035, a2=0.035, a3=0.05, e1=0.1, e2=1.0)
+    body = DSQ.from_named(pose=rigid(np.eye(3), [0, 0, 0.05]), a1=0.035, a2=0.035, a3=0.05, e1=0.1, e2=1.0)
     shoulder = DSQ.from_named(
-        pose=_pose(np.eye(3), [0, 0, 0.115]), a1=0.0225, a2=0.0225, a3=0.018, e1=0.1, e2=1.0, k=-0.55
+        pose=rigid(np.eye(3), [0, 0, 0.115]), a1=0.0225, a2=0.0225, a3=0.018, e1=0.1, e2=1.0, k=-0.55
     )
-    neck = DSQ.from_named(pose=_pose(np.eye(3), [0, 0, 0.15]), a1=0.012, a2=0.012, a3=0.025, e1=0.1, e2=1.0)
+    neck = DSQ.from_named(pose=rigid(np.eye(3), [0, 0, 0.15]), a1=0.012, a2=0.012, a3=0.025, e1=0.1, e2=1.0)
     parts = [body, shoulder, neck]
     plan_grasps(parts, [0, 0, 0], [0, 0, 1], np.random.default_rng(0))
     times = []

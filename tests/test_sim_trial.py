@@ -98,7 +98,7 @@ def test_a_tall_object_grasped_near_its_top_is_carried_over_the_rim(tmp_path: Pa
     cfg = settings.scene
     poses = read_trial_log(log_path).object_poses.poses
     centres = poses[:, :2, 3]
-    lowest = np.array([(vertices @ p[:3, :3].T + p[:3, 3])[:, 2].min() for p in poses])
+    lowest = (vertices @ poses[:, 2, :3].T + poses[:, 2, 3]).min(axis=0)  # (k,) lowest height per pose
     entering = np.flatnonzero(np.all(np.abs(centres - np.asarray(cfg.bin_center)) <=
                                      np.asarray(cfg.bin_half) + cfg.bin_wall + 0.025, axis=1))[0]
     # When it first comes over the wall it is well above the rim (it used to hit it and drop).
