@@ -200,7 +200,7 @@ class _Plan:
         return self.carry_path[-1]
 
 
-def carry_height(grasp_z: float, scene_config: SceneConfig, settings: "TrialSettings") -> float:
+def carry_height(grasp_z: float, scene_config: SceneConfig, settings: TrialSettings) -> float:
     """Height (m) of the grip site over the bin during the carry: ``settings.carry_height``
     above the table, or higher when the object would otherwise clip the rim. The object rests
     on the table when it is grasped, so it reaches ``grasp_z`` − table top below the grip; its
