@@ -45,7 +45,7 @@ export PATH="$PWD/.venv/bin:$PATH"
 
 case "${1:-setup}" in
   setup) echo "environment ready: source .venv/bin/activate" ;;
-  test) shift; exec python -m pytest -q "$@" ;;
+  test) shift; ruff check . && exec python -m pytest -q "$@" ;;
   repro) shift; exec dvc repro "$@" ;;
   *) echo "usage: bash bootstrap.sh [setup|test|repro]" >&2; exit 2 ;;
 esac

@@ -19,7 +19,7 @@ from dsq.data.schema import column_fixed, column_points, read_split
 from dsq.data.sharding import build_shards
 from dsq.render.store import views_table
 from dsq.shape.implicit import log_implicit_posed
-from dsq.shape.primitive import DSQ, primitives_from_json, primitives_to_json
+from dsq.shape.primitive import DSQ, primitives_to_json
 from dsq.shape.surface import sample_surface
 
 PARAMS = {

@@ -8,9 +8,8 @@ import pytest
 from dsq.eval.icp import LIBRARY_GRID, icp_fit, library, orientations, place_starts, template_surface
 from dsq.eval.iou import iou_dsqs
 from dsq.objects.primitives import FAMILIES
-from dsq.shape.implicit import radial_distance
 from dsq.shape.deformation import undeform
-from dsq.shape.implicit import to_canonical
+from dsq.shape.implicit import radial_distance, to_canonical
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface
 

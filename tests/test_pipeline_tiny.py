@@ -8,9 +8,9 @@ from pathlib import Path
 
 import pyarrow.parquet as pq
 
+from dsq.config import load_params
 from dsq.data.schema import column_points, read_split
 from dsq.objects.splits import SPLIT_NAMES
-from dsq.config import load_params
 from tests.conftest import run_in
 
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import torch
 
-from dsq.shape.deformation import bend, deform, deformation_jacobian, undeform, unbend
+from dsq.shape.deformation import bend, deform, deformation_jacobian, unbend, undeform
 from dsq.shape.primitive import DSQ
 
 

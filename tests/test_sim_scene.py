@@ -9,8 +9,8 @@ import mujoco
 import numpy as np
 import pytest
 import trimesh
-
 from conftest import EXACT_PRIMITIVES, random_pose
+
 from dsq.shape.implicit import log_implicit_posed
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface

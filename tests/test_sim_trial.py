@@ -11,13 +11,20 @@ import pytest
 import trimesh
 
 from dsq.objects.primitives import Primitive, primitive_dsq
+from dsq.shape.surface import dsq_mesh
 from dsq.sim.collision import geometry_from_parts
 from dsq.sim.grasp_stage import summarise_trials, trial_jobs, wilson_interval
-from dsq.sim.trial import (GRASPABLE_WIDTH, RELEASE_CLEARANCE, TrialSettings, carry_height, placement, run_trial,
-                           trial_scene_config)
+from dsq.sim.trial import (
+    GRASPABLE_WIDTH,
+    RELEASE_CLEARANCE,
+    TrialSettings,
+    carry_height,
+    placement,
+    run_trial,
+    trial_scene_config,
+)
 from dsq.sim.trial_log import TrialLogger, read_trial_log
 from dsq.sim.trial_objects import TrialObject
-from dsq.shape.surface import dsq_mesh
 from tests.conftest import ROOT, run_in
 
 

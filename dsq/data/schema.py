@@ -13,6 +13,7 @@ import pyarrow as pa
 import pyarrow.compute as pc
 import pyarrow.parquet as pq
 
+
 def points_type(count: int) -> pa.DataType:
     """``fixed_size_list<fixed_size_list<float32, 3>, count>``."""
     return pa.list_(pa.list_(pa.float32(), 3), count)

@@ -25,10 +25,10 @@ import numpy as np
 
 from dsq.grasp.antipodal import (
     MAX_ANGLE,
-    GraspCandidates,
     MAX_WIDTH,
     MIN_WIDTH,
     ROTATIONS,
+    GraspCandidates,
     antipodal_pairs,
     pair_grasps,
     union_surface_samples,

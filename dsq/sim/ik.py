@@ -14,12 +14,11 @@ lift, carry).
 
 from __future__ import annotations
 
+import math
 from typing import NamedTuple, Sequence
 
 import mink
 import mujoco
-import math
-
 import numpy as np
 
 from dsq.sim import panda

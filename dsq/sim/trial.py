@@ -44,8 +44,17 @@ from dsq.shape.primitive import DSQ
 from dsq.sim import motion, panda
 from dsq.sim.collision import ObjectGeometry
 from dsq.sim.ik import pose_errors, solve_ik, straight_line_path
-from dsq.sim.scene import (FIXED_CAMERA, HAND_CAMERA, Scene, SceneConfig, build_scene, camera_pose, object_pose,
-                           set_object_pose, settle)
+from dsq.sim.scene import (
+    FIXED_CAMERA,
+    HAND_CAMERA,
+    Scene,
+    SceneConfig,
+    build_scene,
+    camera_pose,
+    object_pose,
+    set_object_pose,
+    settle,
+)
 
 #: Failure stages, in the order a trial meets them.
 FAILURE_STAGES = ("no_grasp", "unreachable", "collision_on_approach", "slipped_on_lift",
