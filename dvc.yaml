@@ -8,6 +8,7 @@ stages:
       - dsq/objects
       - dsq/shape
       - dsq/config.py
+      - dsq/params_schema.py
       - dsq/atomic.py
       - dsq/seeding.py
     params:
@@ -21,8 +22,10 @@ stages:
     deps:
       - stages/render.py
       - dsq/render
+      - dsq/workers.py
       - dsq/objects/mesh_io.py
       - dsq/config.py
+      - dsq/params_schema.py
       - dsq/atomic.py
       - dsq/seeding.py
       - data/objects
@@ -37,9 +40,11 @@ stages:
     deps:
       - stages/shard.py
       - dsq/data
+      - dsq/workers.py
       - dsq/shape
       - dsq/render/store.py
       - dsq/config.py
+      - dsq/params_schema.py
       - dsq/atomic.py
       - dsq/seeding.py
       - data/objects

@@ -1,14 +1,34 @@
-"""Write-then-rename helpers, so an interrupted run never leaves a half-written output."""
+"""Write-then-rename helpers, so an interrupted run never leaves a half-written output.
+
+Output folders are owned: every folder :func:`atomic_dir` makes holds a marker file
+(:data:`MARKER`, JSON naming the writer), and an existing folder is replaced only when it is
+empty or carries the same writer's marker; anything else is refused with :class:`OutputError`
+(:func:`check_output_dir` runs the same check up front, before a stage's expensive work).
+Temporary folders are named ``.<name>.<pid>.<random>.tmp`` (``.old`` for the previous output
+during the swap) and hold a marker naming this host and process; the next :func:`atomic_dir`
+for the same folder removes those whose process is gone.
+"""
 
 from __future__ import annotations
 
 import contextlib
 import json
 import os
+import re
 import shutil
+import socket
 import tempfile
 from pathlib import Path
 from typing import Any, Iterator
+
+MARKER = ".dsq-output"
+"""The file that marks a folder as written by dsq (JSON: ``{"writer": <stage>, …}``)."""
+
+_NOTE = "written by dsq; the next run of this stage replaces this folder"
+
+
+class OutputError(ValueError):
+    """An output path dsq will not write to (a user's folder, a file, the working folder)."""
 
 
 def _umask() -> int:
@@ -37,24 +57,163 @@ def atomic_file(final: str | Path) -> Iterator[Path]:
             tmp.unlink()
 
 
-@contextlib.contextmanager
-def atomic_dir(final: str | Path) -> Iterator[Path]:
-    """Yield an empty temporary directory beside ``final``; on success it replaces ``final``.
+# --------------------------------------------------------------------------- output folders
 
-    The previous ``final`` (if any) is removed only after the new one is complete.
+
+def _read_marker(folder: Path) -> dict[str, Any] | None:
+    """The marker of ``folder`` when it holds a valid one, else None."""
+    try:
+        data = json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    return data if isinstance(data, dict) and isinstance(data.get("writer"), str) else None
+
+
+def _write_marker(folder: Path, writer: str, owner: bool = False) -> None:
+    """The marker; ``owner`` adds this host and process (temporary folders only: a finished
+    output's marker is the same on every run, so the output's bytes are too)."""
+    data: dict[str, Any] = {"writer": writer, "note": _NOTE}
+    if owner:
+        data.update(host=socket.gethostname(), pid=os.getpid())
+    (folder / MARKER).write_text(json.dumps(data, sort_keys=True) + "\n")
+
+
+def _fail(shown: str, problem: str, hint: str = "") -> OutputError:
+    return OutputError(f"{shown}: {problem}; give --out an empty or new folder, "
+                       f"or a folder an earlier run of this stage wrote{hint}")
+
+
+def check_output_dir(final: str | Path, writer: str = "dsq") -> None:
+    """Raise :class:`OutputError` (one line) unless :func:`atomic_dir` may replace ``final``:
+    it does not exist yet, or it is an empty folder, or a folder ``writer`` wrote before.
+
+    Cheap and read-only: stages call it before any expensive work.
     """
     final = Path(final)
-    final.parent.mkdir(parents=True, exist_ok=True)
-    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent))
+    shown = final.as_posix()
+    absolute = Path(os.path.abspath(final))
+    if not absolute.name:
+        raise _fail(shown, "is the root folder")
+    resolved, cwd = absolute.resolve(), Path.cwd().resolve()
+    if resolved == cwd or resolved in cwd.parents:
+        raise _fail(shown, "is the working folder or holds it")
+    ancestor = absolute.parent
+    while not os.path.lexists(ancestor):
+        ancestor = ancestor.parent
+    if not ancestor.is_dir():
+        raise _fail(shown, f"{ancestor.as_posix()} is a file, not a folder")
+    if os.path.islink(final):
+        raise _fail(shown, "is a symbolic link, not a folder dsq wrote")
+    if not os.path.lexists(final):
+        return
+    if not final.is_dir():
+        raise _fail(shown, "is a file, not a folder")
     try:
+        entries = sorted(os.listdir(final))
+    except OSError as exc:
+        raise _fail(shown, f"cannot be read ({exc.strerror or exc})") from None
+    if not entries:
+        return
+    marker = _read_marker(final)
+    if marker is not None:
+        if marker["writer"] == writer:
+            return
+        raise _fail(shown, f"was written by dsq stage {marker['writer']}, not {writer}")
+    others = [e for e in entries if e != MARKER]
+    listing = ", ".join(others[:3]) + (", …" if len(others) > 3 else "") or f"a {MARKER} dsq cannot read"
+    raise _fail(shown, f"holds files dsq did not write ({listing})",
+                f" (a folder from a dsq without {MARKER} markers: delete it first)")
+
+
+def _temp_pattern(name: str) -> re.Pattern[str]:
+    return re.compile(rf"^\.{re.escape(name)}\.(\d+)\.[A-Za-z0-9_]+\.(?:tmp|old)$")
+
+
+def _alive(pid: int) -> bool:
+    try:
+        os.kill(pid, 0)
+    except ProcessLookupError:
+        return False
+    except OSError:  # someone else's process: alive
+        return True
+    return True
+
+
+def _remove_tree(folder: Path) -> None:
+    """Remove ``folder``, its marker last: an interrupted removal leaves the marker in place
+    while anything else is left, so the next cleanup can still tell the folder is dsq's."""
+    for entry in os.scandir(folder):
+        if entry.name == MARKER:
+            continue
+        if entry.is_dir(follow_symlinks=False):
+            shutil.rmtree(entry.path)
+        else:
+            os.unlink(entry.path)
+    with contextlib.suppress(FileNotFoundError):
+        os.unlink(folder / MARKER)
+    os.rmdir(folder)
+
+
+def remove_stale_temps(final: str | Path) -> list[Path]:
+    """Remove the temporary folders of ``final`` left by killed runs; returns those removed.
+
+    A sibling is removed only when its name is ``.<name>.<pid>.<random>.tmp`` or ``.old``, it
+    holds a marker naming this host and that pid, and that process no longer runs: never a
+    folder dsq did not write, nor one of a stage still running (here or on another machine).
+    """
+    final = Path(os.path.abspath(final))
+    pattern, host = _temp_pattern(final.name), socket.gethostname()
+    removed = []
+    try:
+        siblings = list(os.scandir(final.parent))
+    except OSError:
+        return removed
+    for entry in siblings:
+        match = pattern.match(entry.name)
+        if not match or not entry.is_dir(follow_symlinks=False):
+            continue
+        pid, path = int(match.group(1)), Path(entry.path)
+        marker = _read_marker(path)
+        if (marker is None or marker.get("host") != host or marker.get("pid") != pid
+                or pid == os.getpid() or _alive(pid)):
+            continue
+        with contextlib.suppress(OSError):  # best effort: a leftover never fails the stage
+            _remove_tree(path)
+            removed.append(path)
+    return removed
+
+
+@contextlib.contextmanager
+def atomic_dir(final: str | Path, writer: str = "dsq") -> Iterator[Path]:
+    """Yield a new temporary directory beside ``final``; on success it replaces ``final``.
+
+    Refuses (:class:`OutputError`, before yielding and again before the swap) unless ``final``
+    is new, empty or an earlier output of ``writer`` (:func:`check_output_dir`). The yielded
+    folder holds only the marker file :data:`MARKER`, which stays in the output. The previous
+    ``final`` (if any) is removed only after the new one is complete; stale temporary folders
+    of ``final`` from killed runs are removed on entry (:func:`remove_stale_temps`).
+    """
+    final = Path(final)
+    check_output_dir(final, writer)
+    final.parent.mkdir(parents=True, exist_ok=True)
+    remove_stale_temps(final)
+    tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".tmp", dir=final.parent))
+    try:
+        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes folders private; outputs get the usual mode
+        _write_marker(tmp, writer, owner=True)
         yield tmp
-        if final.exists():
-            old = final.with_name(f".{final.name}.old")
-            if old.exists():
-                shutil.rmtree(old)
+        check_output_dir(final, writer)  # the folder may have changed during the run
+        _write_marker(tmp, writer)
+        if os.path.lexists(final):
+            old = tmp.with_name(tmp.name[: -len(".tmp")] + ".old")
             os.replace(final, old)
-            os.replace(tmp, final)
-            shutil.rmtree(old)
+            try:
+                _write_marker(old, writer, owner=True)
+                os.replace(tmp, final)
+            except BaseException:
+                os.replace(old, final)  # keep the previous output
+                raise
+            _remove_tree(old)
         else:
             os.replace(tmp, final)
     finally:

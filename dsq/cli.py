@@ -4,23 +4,30 @@
 - ``python -m dsq grasp CLOUD [--out grasps.json] [--table-normal x,y,z]``
 
 CLOUD is a PLY, PCD, XYZ or NPY point cloud of one object (any frame, metres). ``recognise``
-prints (and with ``--out`` writes) the DSQ JSON (DESIGN.md §2); ``grasp`` the ranked grasps
-in CLOUD's frame, best first, with the primitives they were planned on. Bad input gets one
-line on stderr and exit status 2.
+writes (``--out``, ``--mesh``, ``--png``: all of them or none), then prints, the DSQ JSON
+(DESIGN.md §2); ``grasp`` the ranked grasps in CLOUD's frame, best first, with the primitives
+they were planned on. Bad input gets one line on stderr and exit status 2.
+
+Arguments, output paths, the cloud and the model files are checked before torch is imported,
+so a mistake is reported at once. A reader that closes stdout early (``| head``) is not an
+error: the files are written before anything is printed.
 """
 
 from __future__ import annotations
 
 import argparse
 import json
+import os
 import sys
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 
-from dsq.atomic import atomic_file
-from dsq.cloud_io import CloudError, load_cloud
-from dsq.shape.primitive import primitives_to_json
+from dsq.cloud_io import CloudError, prepare_cloud, read_cloud
+from dsq.outputs import OutputPathError, OutputSet
+
+MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb")
 
 
 def _parser() -> argparse.ArgumentParser:
@@ -29,10 +36,8 @@ def _parser() -> argparse.ArgumentParser:
     rec = sub.add_parser("recognise", help="estimate the full shape of one object as DSQs")
     rec.add_argument("cloud", type=Path, help="point cloud file (.ply, .pcd, .xyz, .npy), metres")
     rec.add_argument("--out", type=Path, help="write the DSQ JSON here")
-    rec.add_argument("--mesh", type=Path, help="write the union of the DSQs as a PLY mesh")
-    rec.add_argument("--png", type=Path, help="write a picture of the cloud over the fitted shapes")
-    rec.add_argument("--models", type=Path, default=Path("data/models"), help="folder with seg.pt and fit.pt")
-    rec.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    rec.add_argument("--mesh", type=Path, help=f"write the union of the DSQs as a mesh ({', '.join(MESH_SUFFIXES)})")
+    rec.add_argument("--png", type=Path, help="write a picture of the cloud over the fitted shapes (.png)")
     grasp = sub.add_parser("grasp", help="ranked antipodal grasps for one object on a table")
     grasp.add_argument("cloud", type=Path, help="point cloud file (.ply, .pcd, .xyz, .npy), metres")
     grasp.add_argument("--out", type=Path, help="write the grasps JSON here")
@@ -40,8 +45,11 @@ def _parser() -> argparse.ArgumentParser:
                        help="the table's upward normal in CLOUD's frame, x,y,z (default 0,0,1); the table "
                             "plane passes through the cloud's lowest point along it")
     grasp.add_argument("--max-grasps", type=int, default=20, help="how many grasps to print (default 20)")
-    grasp.add_argument("--models", type=Path, default=Path("data/models"), help="folder with seg.pt and fit.pt")
-    grasp.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    for command in (rec, grasp):
+        command.add_argument("--keep-outliers", action="store_true",
+                             help="keep statistical outliers (by default they are removed, and their count said)")
+        command.add_argument("--models", type=Path, default=Path("data/models"), help="folder with seg.pt and fit.pt")
+        command.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     return parser
 
 
@@ -56,49 +64,93 @@ def parse_normal(text: str) -> np.ndarray:
     return values / np.linalg.norm(values)
 
 
-def grasp_command(args: argparse.Namespace) -> int:
-    from dsq.grasp.selection import plan_grasps
-    from dsq.recognition import Recogniser
+def _check_models(models: Path) -> None:
+    """The model files exist (before torch is imported); their contents are checked on load."""
+    for name in ("seg.pt", "fit.pt"):
+        if not (models / name).is_file():
+            raise FileNotFoundError(f"{models / name}: model file not found (run `dvc repro` to train it, "
+                                    f"or give --models)")
 
+
+def _load(args: argparse.Namespace) -> np.ndarray:
+    """The checked cloud (n, 3) of ``args.cloud``, outliers removed unless ``--keep-outliers``;
+    then the model files' presence, so that every refusal comes before any note."""
+    cloud = prepare_cloud(read_cloud(args.cloud), source=args.cloud, remove_outliers=not args.keep_outliers)
+    _check_models(args.models)
+    if cloud.removed:
+        print(f"{args.cloud}: removed {cloud.removed} of {cloud.read} points as outliers "
+              "(--keep-outliers keeps them)", file=sys.stderr)
+    return cloud.points
+
+
+def _emit(text: str) -> None:
+    """Print ``text`` to stdout; a reader that has gone away (closed pipe) is not an error."""
+    try:
+        sys.stdout.write(text + "\n")
+        sys.stdout.flush()
+    except BrokenPipeError:
+        # Point stdout at /dev/null so the interpreter's final flush does not fail again.
+        devnull = os.open(os.devnull, os.O_WRONLY)
+        os.dup2(devnull, sys.stdout.fileno())
+
+
+def _write_text(text: str):
+    return lambda tmp: tmp.write_text(text + "\n")
+
+
+def grasp_command(args: argparse.Namespace) -> int:
     normal = parse_normal(args.table_normal)
     if args.max_grasps < 1:
         raise ValueError(f"--max-grasps must be at least 1, got {args.max_grasps}")
-    points = load_cloud(args.cloud)
+    outputs = OutputSet(inputs=(args.cloud,))
+    outputs.add("--out", args.out, (".json",))
+    points = _load(args)
+
+    from dsq.grasp.selection import plan_grasps
+    from dsq.recognition import Recogniser
+
     recogniser = Recogniser.load(args.models, args.device)
     dsqs = recogniser.recognise(points)
     table_point = points[np.argmin(points @ normal)]
     grasps = plan_grasps(dsqs, table_point, normal, np.random.default_rng(0), max_grasps=args.max_grasps)
-    result = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
+    result: dict[str, Any] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
     text = json.dumps(result, indent=2)
-    print(text)
+    if args.out:
+        outputs.set("--out", _write_text(text))
+    outputs.commit()
     if not grasps:
         print("no collision-free grasp fits the Panda hand on this object", file=sys.stderr)
-    if args.out:
-        with atomic_file(args.out) as tmp:
-            tmp.write_text(text + "\n")
+    _emit(text)
     return 0
 
 
 def recognise_command(args: argparse.Namespace) -> int:
-    from dsq.recognition import Recogniser
+    outputs = OutputSet(inputs=(args.cloud,))
+    outputs.add("--out", args.out, (".json",))
+    outputs.add("--mesh", args.mesh, MESH_SUFFIXES)
+    outputs.add("--png", args.png, (".png",))
+    points = _load(args)
 
-    points = load_cloud(args.cloud)
+    from dsq.recognition import Recogniser
+    from dsq.shape.primitive import primitives_to_json
+
     recogniser = Recogniser.load(args.models, args.device)
     dsqs = recogniser.recognise(points)
     text = primitives_to_json(dsqs)
-    print(json.dumps(json.loads(text), indent=2))
     if args.out:
-        with atomic_file(args.out) as tmp:
-            tmp.write_text(text + "\n")
+        outputs.set("--out", _write_text(text))
     if args.mesh:
         from dsq.shape.union import union_mesh
 
-        with atomic_file(args.mesh) as tmp:
-            tmp.write_bytes(union_mesh(dsqs).export(file_type="ply"))
+        mesh = union_mesh(dsqs)
+        outputs.set("--mesh", lambda tmp: mesh.export(file_obj=str(tmp), file_type=args.mesh.suffix.lower()[1:]))
     if args.png:
         from dsq.visualise import cloud_and_shapes_png
 
-        cloud_and_shapes_png(points, dsqs, args.png, title=f"{args.cloud.name}: {len(dsqs)} parts")
+        outputs.set("--png", lambda tmp: cloud_and_shapes_png(points, dsqs, tmp,
+                                                               title=f"{args.cloud.name}: {len(dsqs)} parts"))
+    outputs.commit()
+    _emit(json.dumps(json.loads(text), indent=2))
     return 0
 
 
@@ -109,7 +161,7 @@ def main(argv: list[str] | None = None) -> int:
             return recognise_command(args)
         if args.command == "grasp":
             return grasp_command(args)
-    except (CloudError, FileNotFoundError, ValueError) as exc:
+    except (CloudError, OutputPathError, FileNotFoundError, ValueError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 2

@@ -1,7 +1,11 @@
-"""Point clouds from users' files: reading PLY, PCD, XYZ and NPY, and rejecting bad input.
+"""Point clouds from users' files: reading PLY, PCD, XYZ and NPY, removing outliers, and
+rejecting bad input.
 
 Every failure is a :class:`CloudError` (a ``ValueError``) whose message is one line that
 names the file and the problem, so a command can print it and exit non-zero (DESIGN.md §6).
+:func:`load_cloud` = :func:`read_cloud` → basic checks → optionally :func:`remove_outliers`
+→ :func:`validate_cloud` (extent, points on a line); :func:`prepare_cloud` does the same on
+points already read and also reports how many outliers it removed.
 
 | extension | content read | library |
 | --- | --- | --- |
@@ -14,8 +18,9 @@ names the file and the problem, so a command can print it and exit non-zero (DES
 from __future__ import annotations
 
 import warnings
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Callable
 
 import numpy as np
 
@@ -178,6 +183,102 @@ def read_cloud(path: str | Path) -> np.ndarray:
 
 # --------------------------------------------------------------------------- validation
 
+#: A cloud whose points span less than this (metres) across their main direction is refused
+#: as a line. Measured as the 5th–95th percentile range along the second principal axis: the
+#: smallest objects dsq is built for are about 2 cm across (the narrowest view of any synth
+#: object spans ≥ 2.2 cm there), while a line scanned with the camera's axial noise
+#: (σ = 1.2 mm at 0.5 m, 1.5 mm at 0.8 m) spreads 3.3σ ≈ 4–5 mm in that range. 5 mm refuses such lines and
+#: still takes a pen (a visible width of 8 mm spans 7 mm). The 5–95 range, not the full range,
+#: so that a few stray points or Gaussian noise tails do not widen a line into a strip.
+MIN_SPREAD: float = 0.005
+
+#: The percentiles bounding the "bulk" of a cloud (per axis) in the extent and spread checks.
+BULK_PERCENTILES: tuple[float, float] = (5.0, 95.0)
+
+#: Defaults of :func:`remove_outliers` (see there for what each one does).
+OUTLIER_NEIGHBOURS: int = 20
+OUTLIER_STD_RATIO: float = 5.0
+OUTLIER_FAR_FACTOR: float = 10.0
+OUTLIER_GAP_FACTOR: float = 0.5
+OUTLIER_MIN_CLUSTER: float = 0.005
+
+# The smallest object size (metres) that a millimetre cloud's size / 1000 may give for the
+# extent check to call it millimetres (the largest is the extent limit itself).
+_MM_MIN_OBJECT = 0.01
+
+
+def _check_points(points: np.ndarray, min_points: int, source: str | Path | None) -> np.ndarray:
+    """Shape, emptiness, finiteness and count; returns (n, 3) float64 (contiguous)."""
+    points = np.asarray(points)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise _fail(source, f"points have shape {points.shape}; expected (n, 3)")
+    points = np.ascontiguousarray(points, dtype=np.float64)
+    n = len(points)
+    if n == 0:
+        raise _fail(source, "empty point cloud (0 points)")
+    bad = int(np.count_nonzero(~np.all(np.isfinite(points), axis=1)))
+    if bad:
+        raise _fail(source, f"{bad} of {n} points have NaN or infinite coordinates")
+    if n < min_points:
+        raise _fail(source, f"only {n} points; at least {min_points} are needed")
+    return points
+
+
+def _check_extent(points: np.ndarray, max_extent: float, source: str | Path | None) -> None:
+    """Refuse an axis-aligned extent over ``max_extent``, saying whether far outliers or
+    millimetres (or neither) explain it."""
+    n = len(points)
+    extent = float(np.ptp(points, axis=0).max())
+    if extent == 0.0:
+        raise _fail(source, f"all {n} points are at the same location")
+    if extent <= max_extent:
+        return
+    lo, hi = np.percentile(points, BULK_PERCENTILES, axis=0)
+    bulk = float((hi - lo).max())
+    if bulk <= max_extent:
+        # The bulk fits: a few far points make the extent. "Far" = more than one bulk extent
+        # outside the bulk's box, so that the surface's own edge points are not counted.
+        margin = max(bulk, 1e-9)
+        outside = np.maximum(lo - margin - points, 0.0) + np.maximum(points - hi - margin, 0.0)
+        far = np.any(outside > 0.0, axis=1)
+        distance = float(np.linalg.norm(points - np.median(points, axis=0), axis=1)[far].max(initial=0.0))
+        raise _fail(
+            source,
+            f"cloud extent {extent:.4g} m exceeds the {max_extent:g} m limit only because of {int(far.sum())} of {n} "
+            f"far points (up to {distance:.3g} m from the centre; the 5th-95th percentiles span {bulk:.3g} m): "
+            "they look like outliers; remove outliers or crop the scan to the object",
+        )
+    if _MM_MIN_OBJECT <= bulk / 1000.0 <= max_extent:
+        raise _fail(
+            source,
+            f"cloud extent {extent:.4g} exceeds the {max_extent:g} m limit; looks like millimetres; convert to metres",
+        )
+    raise _fail(
+        source,
+        f"cloud extent {extent:.4g} m exceeds the {max_extent:g} m limit (the 5th-95th percentiles span {bulk:.4g} m); "
+        "a single object's scan is needed: crop the scan to the object",
+    )
+
+
+def _check_spread(points: np.ndarray, source: str | Path | None) -> None:
+    """Refuse a cloud whose points lie on a line (spread under :data:`MIN_SPREAD` across it).
+
+    A flat patch (third direction ≈ 0) is a legitimate view of a box face and passes."""
+    centre = np.median(points, axis=0)
+    distance = np.linalg.norm(points - centre, axis=1)
+    # Axes from the 90 % of points nearest the median point, so a few strays cannot tilt them.
+    core = points[distance <= np.percentile(distance, 90.0)]
+    centred = core - core.mean(axis=0)
+    _, vectors = np.linalg.eigh(centred.T @ centred)  # ascending eigenvalues
+    lo, hi = np.percentile(centred @ vectors[:, 1], BULK_PERCENTILES)
+    spread = float(hi - lo)
+    if spread < MIN_SPREAD:
+        raise _fail(
+            source,
+            f"points lie on a line (spread {1000.0 * spread:.2g} mm across it, {1000.0 * MIN_SPREAD:g} mm needed); "
+            "a single object's surface is needed",
+        )
+
 
 def validate_cloud(
     points: np.ndarray,
@@ -187,39 +288,206 @@ def validate_cloud(
 ) -> np.ndarray:
     """Check a cloud ``points`` (n, 3) for use as one object's scan, in metres.
 
-    Rejects, with a :class:`CloudError` naming ``source``: a wrong shape, an empty cloud,
-    NaN or infinite coordinates (with their count), fewer than ``min_points`` points, all
-    points at one location, and an axis-aligned extent over ``max_extent`` m (millimetres
-    taken for metres). Returns the points as (n, 3) float64.
+    Rejects, with a one-line :class:`CloudError` naming ``source``: a wrong shape, an empty
+    cloud, NaN or infinite coordinates (with their count), fewer than ``min_points`` points,
+    all points at one location, an axis-aligned extent over ``max_extent`` m, and points on a
+    line (the 5th–95th percentile range along the second principal axis under
+    :data:`MIN_SPREAD`; planar clouds pass). An extent over the limit is explained as far
+    outliers when the 5th–95th percentile box of the points fits the limit, as millimetres when
+    that box's size / 1000 is a plausible object size (1 cm up to the limit), and otherwise as
+    a scan of more than one object. Far outliers are better removed *before* this check
+    (``load_cloud(..., remove_outliers=True)``, :func:`prepare_cloud`). Returns the points as
+    (n, 3) float64.
     """
-    points = np.asarray(points)
-    if points.ndim != 2 or points.shape[1] != 3:
-        raise _fail(source, f"points have shape {points.shape}; expected (n, 3)")
-    points = np.asarray(points, dtype=np.float64)
+    points = _check_points(points, min_points, source)
+    _check_extent(points, max_extent, source)
+    _check_spread(points, source)
+    return points
+
+
+# --------------------------------------------------------------------------- outliers
+
+
+def _far_detached(
+    points: np.ndarray, far_factor: float, gap_factor: float, min_cluster: float
+) -> np.ndarray:
+    """Mask (n,) of the points in clusters detached from the cloud's main cluster that either
+    lie wholly beyond ``far_factor`` robust radii or hold under ``min_cluster`` of the points.
+
+    Robust radius s = the median distance from the coordinate-wise median point (unaffected by
+    up to half the points being outliers). Clusters: connected components of the occupied
+    voxels of size v = ``gap_factor`` · s (26-neighbourhood): points closer than v are always
+    joined, points over 2√3 v apart never directly. A self-occluded view of one object often
+    comes in pieces (the two ends of a torus arc, a mug's handle); those pieces are near and
+    large, and kept.
+    A far part that is *attached* (a cone's tip, a hammer's handle: up to ~10 s in the
+    synthetic objects' views) is kept too.
+    """
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+    from scipy.spatial import cKDTree
+
     n = len(points)
-    if n == 0:
-        raise _fail(source, "empty point cloud (0 points)")
-    bad = int(np.count_nonzero(~np.all(np.isfinite(points), axis=1)))
-    if bad:
-        raise _fail(source, f"{bad} of {n} points have NaN or infinite coordinates")
-    if n < min_points:
-        raise _fail(source, f"only {n} points; at least {min_points} are needed")
-    extent = float(np.ptp(points, axis=0).max())
-    if extent == 0.0:
-        raise _fail(source, f"all {n} points are at the same location")
-    if extent > max_extent:
-        raise _fail(
-            source,
-            f"cloud extent {extent:.4g} exceeds the {max_extent:g} m limit; looks like millimetres; convert to metres",
-        )
-    return np.ascontiguousarray(points)
+    centre = np.median(points, axis=0)
+    radius = np.linalg.norm(points - centre, axis=1)
+    scale = float(np.median(radius))
+    if scale == 0.0:  # half the points or more coincide: no scale to judge by
+        return np.zeros(n, dtype=bool)
+    # Clipped before the integer cast: beyond ±1e15 voxels every point is far and alone anyway.
+    scaled = np.clip((points - centre) / (gap_factor * scale), -1e15, 1e15)
+    cells, inverse = np.unique(np.floor(scaled).astype(np.int64), axis=0, return_inverse=True)
+    inverse = inverse.reshape(-1)
+    # 26-neighbour voxels have centres at most √3 cells apart.
+    pairs = cKDTree(cells.astype(np.float64)).query_pairs(np.sqrt(3.0) + 1e-6, output_type="ndarray")
+    m = len(cells)
+    graph = coo_matrix((np.ones(len(pairs), dtype=np.int8), (pairs[:, 0], pairs[:, 1])), shape=(m, m))
+    _, cell_label = connected_components(graph, directed=False)
+    label = cell_label[inverse]
+    sizes = np.bincount(label)
+    main = int(np.argmax(sizes))
+    nearest = np.full(len(sizes), np.inf)
+    np.minimum.at(nearest, label, radius)
+    drop = (nearest > far_factor * scale) | (sizes < min_cluster * n)
+    drop[main] = False
+    return drop[label]
+
+
+def _statistical_keep(points: np.ndarray, neighbours: int, std_ratio: float) -> np.ndarray:
+    """Mask (n,) of the points open3d's statistical filter keeps (mean distance to the
+    ``neighbours`` nearest points within mean + ``std_ratio`` · std of all such distances)."""
+    import open3d as o3d
+
+    keep = np.zeros(len(points), dtype=bool)
+    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(points))
+    _, index = cloud.remove_statistical_outlier(nb_neighbors=neighbours, std_ratio=std_ratio)
+    keep[np.asarray(index, dtype=np.int64)] = True
+    return keep
+
+
+def outlier_mask(
+    points: np.ndarray,
+    *,
+    neighbours: int = OUTLIER_NEIGHBOURS,
+    std_ratio: float = OUTLIER_STD_RATIO,
+    far_factor: float = OUTLIER_FAR_FACTOR,
+    gap_factor: float = OUTLIER_GAP_FACTOR,
+    min_cluster: float = OUTLIER_MIN_CLUSTER,
+) -> np.ndarray:
+    """Mask (n,) bool, True for the outliers of ``points`` (n, 3); see :func:`remove_outliers`."""
+    points = np.asarray(points, dtype=np.float64)
+    if points.ndim != 2 or points.shape[1] != 3:
+        raise ValueError(f"points have shape {points.shape}; expected (n, 3)")
+    if not np.isfinite(points).all():
+        raise ValueError("points have NaN or infinite coordinates; validate the cloud first")
+    n = len(points)
+    outlier = np.zeros(n, dtype=bool)
+    if n < 3:
+        return outlier
+    outlier = _far_detached(points, far_factor, gap_factor, min_cluster)
+    rest = np.flatnonzero(~outlier)
+    # After the far clusters are gone, so that they do not inflate the filter's std.
+    k = min(neighbours, len(rest) - 1)
+    if k >= 1 and np.ptp(points[rest], axis=0).max() > 0.0:
+        outlier[rest[~_statistical_keep(points[rest], k, std_ratio)]] = True
+    return outlier
+
+
+def remove_outliers(
+    points: np.ndarray,
+    *,
+    neighbours: int = OUTLIER_NEIGHBOURS,
+    std_ratio: float = OUTLIER_STD_RATIO,
+    far_factor: float = OUTLIER_FAR_FACTOR,
+    gap_factor: float = OUTLIER_GAP_FACTOR,
+    min_cluster: float = OUTLIER_MIN_CLUSTER,
+) -> tuple[np.ndarray, int]:
+    """Remove outliers from ``points`` (n, 3) (finite, metres); deterministic.
+
+    Returns ``(kept, removed)``: the kept points (m, 3) float64 in their input order and the
+    number removed, n − m. Two steps:
+
+    1. *Far, detached clusters.* With s the median distance of the points from their
+       coordinate-wise median (a robust radius: up to half the points may be outliers), the
+       points are grouped into clusters (connected occupied voxels of size ``gap_factor`` · s,
+       so gaps under that are always bridged). Every cluster but the largest is removed when its
+       nearest point is more than ``far_factor`` · s from the median, or when it holds fewer
+       than ``min_cluster`` · n points (isolated specks). Parts of the object that a
+       self-occluded view shows detached (a mug's handle) are near and large, and kept; so is
+       any far part attached to the object (a hammer's handle). This step is what catches many
+       outliers (e.g. 20 % spread over metres around a 10 cm object), which inflate the
+       statistics of step 2 until it keeps them.
+    2. *Statistical.* open3d's ``remove_statistical_outlier(neighbours, std_ratio)`` on the
+       rest: a point goes when its mean distance to its ``neighbours`` nearest points exceeds
+       the mean of that distance over the cloud by ``std_ratio`` standard deviations. Over 192
+       clean rendered views of the synthetic objects, 20 / 5.0 removes 0.4 % on average (at
+       most 1.5 %: sparse grazing-angle and edge points); 20 / 2.0 would remove about 5 % and
+       20 / 4.0 up to 3 %. Step 1 alone removes at most 0.4 % there (sparse grazing strips).
+
+    Raises ``ValueError`` for a wrong shape or non-finite coordinates (:func:`validate_cloud`
+    explains those to users; :func:`prepare_cloud` runs the checks in that order).
+    """
+    points = np.asarray(points, dtype=np.float64)
+    outlier = outlier_mask(
+        points, neighbours=neighbours, std_ratio=std_ratio, far_factor=far_factor,
+        gap_factor=gap_factor, min_cluster=min_cluster,
+    )
+    return np.ascontiguousarray(points[~outlier]), int(outlier.sum())
+
+
+@dataclass(frozen=True)
+class PreparedCloud:
+    """A validated cloud: ``points`` (m, 3) float64 metres, ``removed`` the number of outliers
+    taken out of the ``read`` points that came in (0 when outliers were kept)."""
+
+    points: np.ndarray
+    removed: int
+    read: int
+
+
+def prepare_cloud(
+    points: np.ndarray,
+    *,
+    source: str | Path | None = None,
+    min_points: int = 50,
+    max_extent: float = 5.0,
+    remove_outliers: bool = False,
+) -> PreparedCloud:
+    """Check ``points`` (n, 3) and, if ``remove_outliers``, remove outliers before the
+    geometric checks, so that a few far points do not get a usable scan refused.
+
+    Order: shape / NaN / count checks (:class:`CloudError`), then :func:`remove_outliers`
+    with its defaults, then :func:`validate_cloud` on what is left (an error then says how many
+    points were removed).
+    """
+    checked = _check_points(points, min_points, source)
+    kept, removed = (_remove_outliers(checked) if remove_outliers else (checked, 0))
+    try:
+        valid = validate_cloud(kept, min_points=min_points, max_extent=max_extent, source=source)
+    except CloudError as exc:
+        if not removed:
+            raise
+        raise CloudError(f"{exc} (after removing {removed} of {len(checked)} points as outliers)") from exc
+    return PreparedCloud(valid, removed, len(checked))
+
+
+_remove_outliers = remove_outliers  # the name prepare_cloud's flag shadows
 
 
 def load_cloud(
-    path: str | Path, min_points: int = 50, max_extent: float = 5.0
+    path: str | Path, min_points: int = 50, max_extent: float = 5.0, remove_outliers: bool = False
 ) -> np.ndarray:
-    """:func:`read_cloud` then :func:`validate_cloud`: (n, 3) float64 metres, or CloudError."""
-    return validate_cloud(read_cloud(path), min_points=min_points, max_extent=max_extent, source=path)
+    """:func:`read_cloud` then :func:`prepare_cloud`: (n, 3) float64 metres, or CloudError.
+
+    ``remove_outliers=False`` (the default, as before) validates the points as read; ``True``
+    removes outliers (:func:`remove_outliers`) between the basic checks (shape, NaN, count) and
+    the geometric ones (extent, line), so a scan with far outliers is cleaned rather than
+    refused. Use :func:`prepare_cloud` on :func:`read_cloud`'s points to also learn how many
+    points were removed.
+    """
+    return prepare_cloud(
+        read_cloud(path), source=path, min_points=min_points, max_extent=max_extent,
+        remove_outliers=remove_outliers,
+    ).points
 
 
 # --------------------------------------------------------------------------- writing
@@ -237,7 +505,6 @@ def write_cloud_ply(path: str | Path, points: np.ndarray) -> None:
         f"element vertex {len(body)}\n"
         "property float x\nproperty float y\nproperty float z\nend_header\n"
     )
-    with atomic_file(path) as tmp:
-        with open(tmp, "wb") as handle:
-            handle.write(header.encode("ascii"))
-            handle.write(body.tobytes())
+    with atomic_file(path) as tmp, open(tmp, "wb") as handle:
+        handle.write(header.encode("ascii"))
+        handle.write(body.tobytes())

@@ -1,15 +1,19 @@
 """Loading and validating ``params.yaml``.
 
-Every stage declares the keys it reads as a list of :class:`Field` and calls :func:`validate`
-before doing any work, so a bad profile stops the stage at start with one line that names the
-key and the allowed range.
+Every stage declares the keys it reads as a list of :class:`Field` (all of them in
+:mod:`dsq.params_schema`) and calls :func:`validate` before doing any work, so a bad profile
+stops the stage at start with one line that names the key and the allowed range. ``validate``
+also rejects keys that no stage knows, anywhere in the file, and :func:`load_params` rejects
+a key written twice in one mapping.
 """
 
 from __future__ import annotations
 
+import difflib
+from collections.abc import Collection, Iterator, Mapping, Sequence
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any
 
 import yaml
 
@@ -34,13 +38,57 @@ class Field:
     choices: tuple[Any, ...] | None = None
 
 
+class _DuplicateKey(yaml.YAMLError):
+    """A mapping key written twice: the dotted key and the lines of both occurrences."""
+
+    def __init__(self, key: str, line: int, first: int) -> None:
+        super().__init__(f"duplicate key '{key}' on line {line} (first on line {first})")
+
+
+class _UniqueKeyLoader(yaml.SafeLoader):
+    """``yaml.SafeLoader`` that raises :class:`_DuplicateKey` instead of letting the last of
+    two equal keys win. Merge keys (``<<``) keep their usual overriding meaning."""
+
+    def construct_document(self, node: yaml.Node) -> Any:
+        self._paths: dict[int, str] = {}
+        self._index(node, "")
+        return super().construct_document(node)
+
+    def _index(self, node: yaml.Node, path: str) -> None:
+        """Remember the dotted path of every mapping node below ``node``."""
+        if isinstance(node, yaml.MappingNode):
+            self._paths[id(node)] = path
+            for key, value in node.value:
+                name = str(key.value) if isinstance(key, yaml.ScalarNode) else "?"
+                self._index(value, f"{path}.{name}" if path else name)
+        elif isinstance(node, yaml.SequenceNode):
+            for i, value in enumerate(node.value):
+                self._index(value, f"{path}[{i}]")
+
+    def construct_mapping(self, node: yaml.MappingNode, deep: bool = False) -> dict[Any, Any]:
+        seen: dict[Any, int] = {}
+        for key_node, _ in node.value:
+            if not isinstance(key_node, yaml.ScalarNode) or key_node.tag == "tag:yaml.org,2002:merge":
+                continue
+            key = self.construct_object(key_node)
+            line = key_node.start_mark.line + 1
+            if key in seen:
+                parent = self._paths.get(id(node), "")
+                raise _DuplicateKey(f"{parent}.{key}" if parent else str(key), line, seen[key])
+            seen[key] = line
+        return super().construct_mapping(node, deep)
+
+
 def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
-    """Read a params file; raise :class:`ParamError` when it is missing or not a mapping."""
+    """Read a params file; raise :class:`ParamError` when it is missing, not a mapping, or
+    has a key twice in one mapping."""
     path = Path(path)
     if not path.is_file():
         raise ParamError(f"{path}: params file not found")
     try:
-        data = yaml.safe_load(path.read_text())
+        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
+    except _DuplicateKey as exc:
+        raise ParamError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "invalid YAML"
         raise ParamError(f"{path}: not valid YAML ({first})") from None
@@ -59,9 +107,14 @@ def lookup(params: dict[str, Any], key: str) -> Any:
     return node
 
 
+def _bound(value: float) -> str:
+    """A range bound as written: integers in full, other numbers compactly."""
+    return str(value) if isinstance(value, int) else f"{value:g}"
+
+
 def _range_text(field: Field) -> str:
-    lo = "-inf" if field.lo is None else f"{field.lo:g}"
-    hi = "inf" if field.hi is None else f"{field.hi:g}"
+    lo = "-inf" if field.lo is None else _bound(field.lo)
+    hi = "inf" if field.hi is None else _bound(field.hi)
     return f"[{lo}, {hi}]"
 
 
@@ -108,7 +161,51 @@ def _check(field: Field, value: Any) -> None:
         raise ParamError(f"params: '{key}' = {value!r} is out of range {_range_text(field)}")
 
 
+def _walk(node: Mapping[Any, Any], prefix: str, known: Collection[str], prefixes: Collection[str],
+          entry_keys: Mapping[str, Collection[str]]) -> Iterator[tuple[str, list[str]]]:
+    """Yield (unknown dotted key, the known keys beside it) for every key below ``node``."""
+    for name, value in node.items():
+        key = f"{prefix}.{name}" if prefix else str(name)
+        if key in known:
+            if key in entry_keys and isinstance(value, list):
+                allowed = entry_keys[key]
+                for i, entry in enumerate(value):
+                    if isinstance(entry, Mapping):
+                        for extra in (str(k) for k in entry if str(k) not in allowed):
+                            yield f"{key}[{i}].{extra}", [f"{key}[{i}].{k}" for k in allowed]
+        elif key in prefixes:
+            if isinstance(value, Mapping):
+                yield from _walk(value, key, known, prefixes, entry_keys)
+        else:
+            yield key, [*known, *prefixes]
+
+
+def check_keys(params: Mapping[str, Any], fields: Sequence[Field] = ()) -> None:
+    """Raise :class:`ParamError` naming every key of ``params`` that is neither in
+    :data:`dsq.params_schema.KNOWN_KEYS` nor in ``fields``, each with the nearest known key.
+
+    A mapping is known when its dotted key is a prefix of a known key (``render.camera``);
+    the entries of a list of mappings (``grasp.mesh_sets``) are checked against
+    :data:`dsq.params_schema.ENTRY_KEYS`.
+    """
+    from dsq import params_schema  # here: the schema imports Field from this module
+
+    known = set(params_schema.KNOWN_KEYS) | {f.key for f in fields}
+    prefixes = {k.rsplit(".", i)[0] for k in known for i in range(1, k.count(".") + 1)}
+    found = list(_walk(params, "", known, prefixes, params_schema.ENTRY_KEYS))
+    if not found:
+        return
+    parts = []
+    for key, candidates in found:
+        close = difflib.get_close_matches(key, candidates, n=1)
+        parts.append(f"'{key}' (did you mean '{close[0]}'?)" if close else f"'{key}'")
+    noun = "key" if len(parts) == 1 else "keys"
+    raise ParamError(f"params: unknown {noun} {', '.join(parts)}")
+
+
 def validate(params: dict[str, Any], fields: Sequence[Field]) -> None:
-    """Check every field; raise :class:`ParamError` on the first problem."""
+    """Check every field, then that the whole file holds no unknown key (:func:`check_keys`);
+    raise :class:`ParamError` on the first problem."""
     for field in fields:
         _check(field, lookup(params, field.key))
+    check_keys(params, fields)

@@ -23,7 +23,7 @@ from dsq.nets.segmentation import SegmentationNet
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 from dsq.train.fitting import build_net as build_fit_net
-from dsq.train.models import load_payload
+from dsq.train.models import ModelError, load_payload, load_weights
 from dsq.train.runtime import select_device
 from dsq.train.segmentation import build_net as build_seg_net
 
@@ -46,17 +46,24 @@ class Recogniser:
         """Load ``seg.pt`` and ``fit.pt`` from ``models_dir``."""
         models_dir = Path(models_dir)
         dev = select_device(device)
-        seg_payload = load_payload(models_dir / "seg.pt", "segmentation")
-        fit_payload = load_payload(models_dir / "fit.pt", "fitting")
-        seg = build_seg_net(seg_payload["config"])
-        seg.load_state_dict(seg_payload["states"]["net"])
-        fit = {}
-        for name, spec in fit_payload["config"]["members"].items():
-            net = build_fit_net(fit_payload["config"], spec["bending"])
-            net.load_state_dict(fit_payload["states"][name])
-            fit[name] = net.to(dev).eval()
-        return cls(seg.to(dev).eval(), seg_payload["config"]["input_points"], fit,
-                   fit_payload["config"]["input_points"], fit_payload["config"]["upsample_noise"], dev)
+        seg_path, fit_path = models_dir / "seg.pt", models_dir / "fit.pt"
+        seg_payload = load_payload(seg_path, "segmentation")
+        fit_payload = load_payload(fit_path, "fitting")
+        try:
+            seg = build_seg_net(seg_payload["config"])
+            seg_points = int(seg_payload["config"]["input_points"])
+            fit_config = fit_payload["config"]
+            members = {name: build_fit_net(fit_config, spec["bending"]) for name, spec in fit_config["members"].items()}
+            fit_points, noise = int(fit_config["input_points"]), float(fit_config["upsample_noise"])
+        except (KeyError, TypeError, ValueError, AttributeError) as exc:
+            raise ModelError(f"{models_dir}: model config is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+        load_weights(seg, seg_payload["states"].get("net", {}), seg_path)
+        for name, net in members.items():
+            if name not in fit_payload["states"]:
+                raise ModelError(f"{fit_path}: no weights for member {name!r}")
+            load_weights(net, fit_payload["states"][name], fit_path)
+        fit = {name: net.to(dev).eval() for name, net in members.items()}
+        return cls(seg.to(dev).eval(), seg_points, fit, fit_points, noise, dev)
 
     @torch.no_grad()
     def segment(self, points: np.ndarray) -> np.ndarray:

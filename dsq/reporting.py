@@ -7,7 +7,9 @@ import json
 from pathlib import Path
 from typing import Any
 
+from dsq import params_schema
 from dsq.atomic import atomic_file, write_json
+from dsq.config import validate
 from dsq.eval.figures import LABELS, TITLES
 from dsq.eval.tables import TABLE_METHODS, read_csv
 from dsq.eval.thesis import load_thesis, thesis_value
@@ -159,6 +161,7 @@ def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tu
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
     objects.csv, figures/}``) and the thesis's figures."""
+    validate(params, params_schema.REPORT)
     thesis = load_thesis(thesis_path)
     seg = _json(reports / "train" / "seg_metrics.json")
     fit = _json(reports / "train" / "fit_metrics.json")

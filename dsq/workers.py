@@ -1,10 +1,75 @@
-"""Running independent jobs over a pool of spawned worker processes, in order."""
+"""Running independent jobs over a pool of spawned worker processes, in order.
+
+Every pool made here (:func:`process_pool`) has its workers die with the process that made
+it (:func:`die_with_parent`): a stage killed with ``kill -9`` leaves no workers behind.
+"""
 
 from __future__ import annotations
 
+import ctypes
 import multiprocessing
+import os
+import signal
+import sys
+import threading
+import time
 from concurrent.futures import ProcessPoolExecutor
 from typing import Any, Callable, Iterable, Sequence
+
+_PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
+
+
+def _set_pdeathsig() -> bool:
+    """Ask Linux to SIGKILL this process when its parent dies; False where that is unavailable."""
+    if not sys.platform.startswith("linux"):
+        return False
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        ok = libc.prctl(_PR_SET_PDEATHSIG, ctypes.c_ulong(signal.SIGKILL), ctypes.c_ulong(0),
+                        ctypes.c_ulong(0), ctypes.c_ulong(0)) == 0
+    except (OSError, AttributeError):
+        return False
+    return ok
+
+
+def _watch_parent(parent_pid: int, interval: float) -> None:
+    while os.getppid() == parent_pid:
+        time.sleep(interval)
+    os._exit(1)
+
+
+def die_with_parent(parent_pid: int, poll_interval: float = 1.0) -> None:
+    """Make this (worker) process end as soon as its parent ``parent_pid`` does.
+
+    On Linux, ``prctl(PR_SET_PDEATHSIG, SIGKILL)``; elsewhere (or should that fail) a daemon
+    thread that polls ``os.getppid()`` every ``poll_interval`` seconds. Either way, when the
+    parent is already gone (it died before this ran: the worker was re-parented) the process
+    exits at once. Linux sends the signal when the *thread* that started the worker ends, so
+    a pool must be created and used by one thread that outlives it (as every pool here is).
+    """
+    armed = _set_pdeathsig()
+    if os.getppid() != parent_pid:
+        os._exit(1)
+    if not armed:
+        threading.Thread(target=_watch_parent, args=(parent_pid, poll_interval), daemon=True,
+                         name="die-with-parent").start()
+
+
+def _init_worker(parent_pid: int, initializer: Callable[..., None] | None, initargs: tuple[Any, ...]) -> None:
+    die_with_parent(parent_pid)
+    if initializer is not None:
+        initializer(*initargs)
+
+
+def process_pool(max_workers: int, context: str = "spawn", initializer: Callable[..., None] | None = None,
+                 initargs: tuple[Any, ...] = ()) -> ProcessPoolExecutor:
+    """A :class:`ProcessPoolExecutor` of ``max_workers`` processes started by ``context``
+    ("spawn" or "fork") whose workers die with this process; each first runs
+    :func:`die_with_parent`, then ``initializer(*initargs)``."""
+    if context not in ("spawn", "fork"):  # a forkserver's workers are not this process's children
+        raise ValueError(f"process_pool: context must be 'spawn' or 'fork', got {context!r}")
+    return ProcessPoolExecutor(max_workers, mp_context=multiprocessing.get_context(context),
+                               initializer=_init_worker, initargs=(os.getpid(), initializer, tuple(initargs)))
 
 
 def _progress(items: Sequence[Any], enabled: bool, desc: str) -> Iterable[Any]:
@@ -23,6 +88,7 @@ def run_in_workers(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,
     Each worker first runs ``initializer(*initargs, threads)`` with one torch thread; with a
     single worker the jobs run in this process, after ``initializer(*initargs, cores)``.
     Spawn, not fork: open3d's ray caster and torch's thread pools do not survive a fork.
+    The workers die with this process (:func:`process_pool`).
     """
     workers = min(workers, len(jobs))
     if workers <= 1:
@@ -30,7 +96,6 @@ def run_in_workers(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,
 
         initializer(*initargs, cores())
         return [fn(job) for job in _progress(jobs, progress, desc)]
-    ctx = multiprocessing.get_context("spawn")
-    with ProcessPoolExecutor(workers, mp_context=ctx, initializer=initializer, initargs=(*initargs, 1)) as pool:
+    with process_pool(workers, "spawn", initializer, (*initargs, 1)) as pool:
         futures = [pool.submit(fn, job) for job in jobs]
         return [f.result() for f in _progress(futures, progress, desc)]

@@ -11,6 +11,7 @@ from __future__ import annotations
 import argparse
 import sys
 
+from dsq.atomic import OutputError
 from dsq.config import ParamError, load_params
 from dsq.render.settings import RenderSettings
 
@@ -33,7 +34,7 @@ def main(argv: list[str] | None = None) -> int:
             summary = render_objects(read_objects(args.objects), settings, args.out)
         except RenderInputError as exc:
             raise _StageError(str(exc)) from None
-    except (ParamError, _StageError) as exc:
+    except (ParamError, OutputError, _StageError) as exc:
         print(f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
         return 2
     views, pts = summary["views"], summary["points_per_view"]

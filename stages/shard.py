@@ -7,6 +7,7 @@ import json
 import sys
 from pathlib import Path
 
+from dsq.atomic import OutputError
 from dsq.config import ParamError, load_params
 from dsq.data.sharding import ShardInputError, build_shards
 
@@ -20,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = build_shards(load_params(args.params), Path(args.objects), Path(args.views), Path(args.out))
-    except (ParamError, ShardInputError) as exc:
+    except (ParamError, OutputError, ShardInputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: summary[k] for k in ("objects", "seg_samples", "fit_samples")}))

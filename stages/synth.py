@@ -1,7 +1,8 @@
 """Stage ``synth``: ``python -m stages.synth [--params params.yaml] [--out data/objects]``.
 
 Writes the procedural objects (see :mod:`dsq.objects.synthesis`). Exit status: 0 on
-success, 2 for bad params, 1 when an object cannot be generated; errors are one line.
+success, 2 for bad params or an output folder it may not replace, 1 when an object cannot be
+generated; errors are one line.
 """
 
 from __future__ import annotations
@@ -10,6 +11,7 @@ import argparse
 import sys
 from pathlib import Path
 
+from dsq.atomic import OutputError
 from dsq.config import ParamError, load_params
 from dsq.objects.synthesis import SynthError, synthesise_objects
 
@@ -21,7 +23,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = synthesise_objects(load_params(args.params), args.out)
-    except ParamError as exc:
+    except (ParamError, OutputError) as exc:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     except SynthError as exc:

@@ -10,15 +10,16 @@ import numpy as np
 import pytest
 import yaml
 
+from dsq import params_schema
 from dsq.atomic import atomic_dir, atomic_file, save_png, write_json
-from dsq.config import Field, ParamError, load_params, validate
+from dsq.config import Field, ParamError, check_keys, load_params, validate
 from dsq.data.sharding import FIELDS as SHARD_FIELDS
 from dsq.objects.synthesis import FIELDS as SYNTH_FIELDS
 from dsq.profile import available, use
 from dsq.render.settings import FIELDS as RENDER_FIELDS
+from dsq.seeding import rng_for
 from dsq.train.fitting import FIELDS as FIT_FIELDS
 from dsq.train.segmentation import FIELDS as SEG_FIELDS
-from dsq.seeding import rng_for
 
 ROOT = Path(__file__).parents[1]
 
@@ -124,17 +125,17 @@ def test_write_json_and_save_png_write_whole_files(tmp_path: Path) -> None:
 
 def test_atomic_dir_replaces_only_when_complete(tmp_path: Path) -> None:
     target = tmp_path / "out"
-    target.mkdir()
-    (target / "a").write_text("old")
+    with atomic_dir(target) as tmp:
+        (tmp / "a").write_text("old")
     with pytest.raises(RuntimeError):
         with atomic_dir(target) as tmp:
             (tmp / "b").write_text("half")
             raise RuntimeError("interrupted")
-    assert sorted(p.name for p in target.iterdir()) == ["a"]
+    assert sorted(p.name for p in target.iterdir()) == [".dsq-output", "a"]  # the marker: see test_atomic.py
     assert sorted(p.name for p in tmp_path.iterdir()) == ["out"]
     with atomic_dir(target) as tmp:
         (tmp / "b").write_text("new")
-    assert sorted(p.name for p in target.iterdir()) == ["b"]
+    assert sorted(p.name for p in target.iterdir()) == [".dsq-output", "b"]
 
 
 def test_rng_for_is_keyed_and_stable() -> None:
@@ -142,3 +143,194 @@ def test_rng_for_is_keyed_and_stable() -> None:
     assert np.array_equal(a, rng_for(0, "synth", "mug", 3).random(4))
     assert not np.array_equal(a, rng_for(0, "synth", "mug", 4).random(4))
     assert not np.array_equal(a, rng_for(1, "synth", "mug", 3).random(4))
+
+
+# --------------------------------------------------------------------- whole-file checks
+
+SHIPPED = ["params.yaml", "profiles/tiny.yaml", "profiles/small.yaml", "profiles/paper.yaml"]
+STAGE_NAMES = ["synth", "render", "shard", "train_seg", "train_fit", "evaluate", "report", "grasp"]
+
+
+def tiny() -> dict:
+    """A fresh copy of the tiny profile's params."""
+    return load_params(ROOT / "profiles" / "tiny.yaml")
+
+
+def run_stage_entry(stage: str, params: dict, tmp: Path) -> None:
+    """Call the function a stage's entry point (``stages/<stage>.py``) hands its params to,
+    with inputs that do not exist: only the params validation can stop it first."""
+    thesis = ROOT / "references" / "thesis.yaml"
+    if stage == "synth":
+        from dsq.objects.synthesis import synthesise_objects
+
+        synthesise_objects(params, tmp / "objects")
+    elif stage == "render":
+        from dsq.render.settings import RenderSettings
+
+        RenderSettings.from_params(params)
+    elif stage == "shard":
+        from dsq.data.sharding import build_shards
+
+        build_shards(params, tmp / "objects", tmp / "views", tmp / "shards")
+    elif stage == "train_seg":
+        from dsq.train.segmentation import train_segmentation
+
+        train_segmentation(params, tmp / "shards", tmp / "seg.pt", tmp / "reports", None, progress=False)
+    elif stage == "train_fit":
+        from dsq.train.fitting import train_fitting
+
+        train_fitting(params, tmp / "shards", tmp / "objects", tmp / "fit.pt", tmp / "reports", None, progress=False)
+    elif stage == "evaluate":
+        from dsq.eval.evaluation import evaluate
+
+        evaluate(params, tmp / "objects", tmp / "views", tmp / "models", tmp / "eval", thesis)
+    elif stage == "report":
+        from dsq.reporting import write_report
+
+        write_report(tmp / "reports", thesis, params)
+    elif stage == "grasp":
+        from dsq.sim.grasp_stage import run_grasp_stage
+
+        run_grasp_stage(params, tmp / "objects", tmp / "models", tmp / "grasp")
+    else:  # pragma: no cover
+        raise AssertionError(stage)
+
+
+@pytest.mark.parametrize("path", SHIPPED)
+def test_shipped_profiles_pass_every_stage(path: str) -> None:
+    params = load_params(ROOT / path)
+    assert set(params_schema.STAGES) == set(STAGE_NAMES)
+    for fields in params_schema.STAGES.values():
+        validate(params, fields)
+    check_keys(params)
+
+
+@pytest.mark.parametrize("stage", STAGE_NAMES)
+def test_every_stage_rejects_the_same_seed_range(stage: str, tmp_path: Path) -> None:
+    params = tiny()
+    params["seed"] = 3_000_000_000
+    with pytest.raises(ParamError) as info:
+        run_stage_entry(stage, params, tmp_path)
+    assert str(info.value) == "params: 'seed' = 3000000000 is out of range [0, 2147483647]"
+    assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_every_stage_module_uses_the_schema() -> None:
+    from dsq.eval.evaluation import FIELDS as EVAL_FIELDS
+    from dsq.sim.grasp_stage import FIELDS as GRASP_FIELDS
+
+    modules = {"synth": SYNTH_FIELDS, "render": RENDER_FIELDS, "shard": SHARD_FIELDS, "train_seg": SEG_FIELDS,
+               "train_fit": FIT_FIELDS, "evaluate": EVAL_FIELDS, "grasp": GRASP_FIELDS}
+    for stage, fields in modules.items():
+        assert fields is params_schema.STAGES[stage], stage
+    for fields in params_schema.STAGES.values():
+        assert [f for f in fields if f.key == "seed"] == [params_schema.SEED]
+
+
+def test_schema_choices_match_the_code() -> None:
+    from dsq.eval.optimisation import MAX_STARTS
+    from dsq.objects.synthesis import CLASSES
+    from dsq.sim.trial import METHODS
+
+    assert params_schema.CLASSES == CLASSES
+    assert params_schema.GRASP_METHODS == METHODS
+    assert params_schema.MAX_OPTIM_STARTS == MAX_STARTS
+
+
+def test_schema_and_key_check_import_nothing_heavy() -> None:
+    code = (
+        "import sys\n"
+        "from dsq import params_schema\n"
+        "from dsq.config import load_params, validate\n"
+        "validate(load_params('params.yaml'), params_schema.GRASP)\n"
+        "print(sorted({'numpy', 'torch', 'open3d', 'mujoco', 'trimesh'} & set(sys.modules)))\n"
+    )
+    run = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, cwd=ROOT)
+    assert run.returncode == 0, run.stderr
+    assert run.stdout.strip() == "[]"
+
+
+# (where the typo goes, the typo, the key it should suggest)
+TYPOS = [
+    ("", "sed", "seed"),
+    ("", "profil", "profile"),
+    ("", "grap", "grasp"),
+    ("synth", "objects_per_clas", "synth.objects_per_class"),
+    ("render", "min_point", "render.min_points"),
+    ("render.camera", "fxx", "render.camera.fx"),
+    ("shard", "seg_point", "shard.seg_points"),
+    ("train_seg", "epoch", "train_seg.epochs"),
+    ("train_fit", "z_weights", "train_fit.z_weight"),
+    ("evaluate", "worker", "evaluate.workers"),
+    ("evaluate.optim", "start", "evaluate.optim.starts"),
+    ("evaluate.icp", "iteration", "evaluate.icp.iterations"),
+    ("grasp", "mesh_set", "grasp.mesh_sets"),
+]
+
+
+@pytest.mark.parametrize("where,typo,meant", TYPOS)
+def test_a_typo_in_any_section_stops_the_first_stage(where: str, typo: str, meant: str) -> None:
+    params = tiny()
+    node = params
+    for part in filter(None, where.split(".")):
+        node = node[part]
+    node[typo] = 1
+    key = f"{where}.{typo}" if where else typo
+    with pytest.raises(ParamError) as info:
+        validate(params, SYNTH_FIELDS)
+    assert str(info.value) == f"params: unknown key '{key}' (did you mean '{meant}'?)"
+
+
+def test_a_renamed_key_is_named_by_the_first_stage() -> None:
+    params = tiny()
+    params["shard"]["seg_point"] = params["shard"].pop("seg_points")
+    with pytest.raises(ParamError, match=r"^params: unknown key 'shard.seg_point' \(did you mean 'shard.seg_points'\?\)$"):
+        validate(params, SYNTH_FIELDS)
+    with pytest.raises(ParamError, match="missing key 'shard.seg_points'"):
+        validate(params, SHARD_FIELDS)
+
+
+@pytest.mark.parametrize("stage", STAGE_NAMES)
+def test_every_stage_rejects_an_unknown_key_anywhere(stage: str, tmp_path: Path) -> None:
+    params = tiny()
+    params["grasp"]["mesh_set"] = [{"folder": "meshes", "scale": 0.001}]
+    with pytest.raises(ParamError) as info:
+        run_stage_entry(stage, params, tmp_path)
+    assert str(info.value) == "params: unknown key 'grasp.mesh_set' (did you mean 'grasp.mesh_sets'?)"
+
+
+def test_mesh_set_entries_and_several_unknown_keys() -> None:
+    params = tiny()
+    params["grasp"]["mesh_sets"] = [{"folder": "a", "scale": 0.001, "name": "mine"}, {"folder": "b", "scal": 0.01}]
+    params["zzz"] = {"x": 1}
+    with pytest.raises(ParamError) as info:
+        check_keys(params)
+    assert str(info.value) == (
+        "params: unknown keys 'grasp.mesh_sets[1].scal' (did you mean 'grasp.mesh_sets[1].scale'?), 'zzz'"
+    )
+    del params["zzz"]
+    params["grasp"]["mesh_sets"][1] = {"folder": "b", "scale": 0.01}
+    validate(params, params_schema.GRASP)
+
+
+def test_unknown_key_check_accepts_the_fields_it_is_given() -> None:
+    validate({"a": {"n": 1}}, [Field("a.n", "int")])
+    with pytest.raises(ParamError, match=r"^params: unknown key 'a.m' \(did you mean 'a.n'\?\)$"):
+        validate({"a": {"n": 1, "m": 2}}, [Field("a.n", "int")])
+
+
+def test_duplicate_keys_are_rejected_with_their_line(tmp_path: Path) -> None:
+    path = tmp_path / "params.yaml"
+    path.write_text("seed: 0\nrender:\n  views: 16\n  distance: 0.6\n  views: 8\n")
+    with pytest.raises(ParamError) as info:
+        load_params(path)
+    assert str(info.value) == f"{path}: duplicate key 'render.views' on line 5 (first on line 3)"
+    path.write_text("seed: 0\nrender: {camera: {fx: 1.0, fx: 2.0}}\nseed: 1\n")
+    with pytest.raises(ParamError, match=r"duplicate key '(seed|render.camera.fx)' on line [23]"):
+        load_params(path)
+    path.write_text("grasp:\n  mesh_sets:\n    - {folder: a, folder: b}\n")
+    with pytest.raises(ParamError, match=r"duplicate key 'grasp.mesh_sets\[0\].folder' on line 3"):
+        load_params(path)
+    # YAML merge keys keep their meaning: the explicit key overrides the merged one.
+    path.write_text("base: &b {x: 1, y: 2}\nother:\n  <<: *b\n  x: 3\n")
+    assert load_params(path)["other"] == {"x": 3, "y": 2}

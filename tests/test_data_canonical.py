@@ -7,6 +7,7 @@ import pytest
 
 from dsq.data.canonical import apply_transform, canonical_frame, invert_transform
 from dsq.data.resample import resample, voxel_downsample
+from dsq.data.samples import canonicalise
 from tests.conftest import random_pose
 
 
@@ -67,7 +68,7 @@ def test_upsample_keeps_every_point() -> None:
     rng = np.random.default_rng(4)
     pts = rng.normal(size=(300, 3))
     out, source = resample(pts, 1000, rng, noise=0.001)
-    assert out.shape == (1000, 3) and out.dtype == np.float32
+    assert out.shape == (1000, 3) and out.dtype == np.float64
     assert np.array_equal(source[:300], np.arange(300))
     assert np.allclose(out[:300], pts, atol=1e-6)
     jitter = out[300:] - pts[source[300:]]
@@ -84,3 +85,27 @@ def test_resample_labels_follow_sources() -> None:
 def test_resample_rejects_empty() -> None:
     with pytest.raises(ValueError, match="empty"):
         resample(np.zeros((0, 3)), 10, np.random.default_rng(0), 0.0)
+
+
+@pytest.mark.parametrize("n, count", [(5000, 512), (300, 1000)], ids=["down", "up"])
+def test_resample_far_from_origin(n: int, count: int) -> None:
+    """A cloud 3 km from the origin resamples to the same points, relative to it, as the same
+    cloud at the origin (a float32 cast would round them to 0.24 mm there)."""
+    pts = _cloud(np.random.default_rng(6), n)
+    offset = np.array([3000.0, -2000.0, 1500.0])
+    near, near_source = resample(pts, count, np.random.default_rng(7), noise=0.001)
+    far, far_source = resample(pts + offset, count, np.random.default_rng(7), noise=0.001)
+    assert np.array_equal(near_source, far_source)
+    assert np.abs((far - offset) - near).max() < 1e-6 and far.dtype == np.float64
+
+
+def test_canonicalise_far_from_origin() -> None:
+    """The canonical points of a cloud do not depend on how far from the origin it was."""
+    pts = _cloud(np.random.default_rng(8), 3000)
+    offset = np.array([3000.0, -2000.0, 1500.0])
+    near, near_source, near_t = canonicalise(pts, 512, np.random.default_rng(9), 0.0005)
+    far, far_source, far_t = canonicalise(pts + offset, 512, np.random.default_rng(9), 0.0005)
+    assert near.dtype == far.dtype == np.float32
+    assert np.array_equal(near_source, far_source)
+    assert np.abs(far.astype(np.float64) - near).max() < 1e-6
+    assert np.allclose(far_t[:3, :3], near_t[:3, :3], atol=1e-9)

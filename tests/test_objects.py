@@ -13,6 +13,7 @@ import pyarrow.parquet as pq
 import pytest
 import trimesh
 
+from dsq.atomic import atomic_dir
 from dsq.config import ParamError
 from dsq.objects import assembly, synthesis
 from dsq.objects.mesh_io import load_labelled_mesh
@@ -223,7 +224,7 @@ def test_outputs_byte_identical(tmp_path, monkeypatch) -> None:
         monkeypatch.chdir(tmp_path / run)
         synthesise_objects(params, Path("data/objects"))
     ha, hb = _hashes(tmp_path / "a" / "data/objects"), _hashes(tmp_path / "b" / "data/objects")
-    assert len(ha) == 2 * len(CLASSES) + 2 and ha == hb
+    assert len(ha) == 2 * len(CLASSES) + 3 and ha == hb  # meshes, objects.parquet, summary.json, .dsq-output
 
 
 def test_outputs_content(tmp_path, monkeypatch) -> None:
@@ -251,8 +252,8 @@ def test_outputs_content(tmp_path, monkeypatch) -> None:
 
 def test_failed_run_leaves_previous_output(tmp_path, monkeypatch) -> None:
     out = tmp_path / "objects"
-    out.mkdir()
-    (out / "marker").write_text("old")
+    with atomic_dir(out, "synth") as tmp:  # an earlier run's output (a user's folder is refused: test_atomic.py)
+        (tmp / "marker").write_text("old")
 
     def always_fails(parts, segments):
         raise assembly.AssemblyError("nope")

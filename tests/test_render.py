@@ -288,7 +288,7 @@ def test_render_objects_writes_views_and_counts_drops(tmp_path: Path) -> None:
     out = tmp_path / "data" / "views"
     summary = render_objects(read_objects(obj_dir), settings(), out, root=tmp_path)
     names = sorted(p.name for p in out.iterdir())
-    assert names == ["box_000.parquet", "mug_000.parquet", "summary.json", "tiny_000.parquet"]
+    assert names == [".dsq-output", "box_000.parquet", "mug_000.parquet", "summary.json", "tiny_000.parquet"]
     assert summary == json.loads((out / "summary.json").read_text())
     assert summary["views"] == {"rendered": 48, "kept": 32, "dropped": 16}
     assert summary["per_class"]["tiny"] == {"objects": 1, "rendered": 16, "kept": 0, "dropped": 16}

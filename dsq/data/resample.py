@@ -4,6 +4,10 @@ Down-sampling is voxel based, so that the kept points cover the cloud evenly ins
 following the camera's pixel density: the voxel size is shrunk until at least ``count``
 voxels are occupied, one random point is kept per voxel, and ``count`` of those are drawn.
 Up-sampling keeps every point and adds random copies jittered by small Gaussian noise.
+
+Everything is computed in float64 and returned in float64: a float32 cast of absolute
+coordinates would quantise a cloud 3 km from the origin to 0.24 mm (float32 spacing there),
+before any caller had centred it.
 """
 
 from __future__ import annotations
@@ -25,6 +29,9 @@ def _occupied_representatives(points: np.ndarray, voxel: float, order: np.ndarra
 
 def voxel_downsample(points: np.ndarray, count: int, rng: np.random.Generator) -> np.ndarray:
     """Indices (count,) of an evenly spread subset of ``points`` (n, 3), n > count."""
+    # Voxel cells are taken relative to the cloud's minimum, in float64: exact however far the
+    # cloud is from the origin.
+    points = np.asarray(points, dtype=np.float64)
     n = len(points)
     order = rng.permutation(n)
     extent = np.ptp(points, axis=0)
@@ -46,18 +53,20 @@ def resample(
 ) -> tuple[np.ndarray, np.ndarray]:
     """Resample ``points`` (n, 3) to exactly ``count`` points.
 
-    Returns the new points (count, 3) float32 and ``source`` (count,) int64, the index of the
-    original point each came from (so per-point labels follow with ``labels[source]``).
-    Added copies are jittered by N(0, noise²) per coordinate (metres).
+    Returns the new points (count, 3) float64, in the frame of ``points`` (kept points are the
+    input's values exactly), and ``source`` (count,) int64, the index of the original point
+    each came from (so per-point labels follow with ``labels[source]``). Added copies are
+    jittered by N(0, noise²) per coordinate (metres).
     """
+    points = np.asarray(points, dtype=np.float64)
     n = len(points)
     if n == 0:
         raise ValueError("cannot resample an empty point cloud")
     if n > count:
         source = voxel_downsample(points, count, rng)
-        return points[source].astype(np.float32), source
+        return points[source], source
     extra = rng.integers(0, n, size=count - n)
     source = np.concatenate([np.arange(n), extra])
-    out = points[source].astype(np.float64)
+    out = points[source]
     out[n:] += rng.normal(scale=noise, size=(count - n, 3))
-    return out.astype(np.float32), source
+    return out, source

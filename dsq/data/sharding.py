@@ -9,9 +9,7 @@ that order, so the shards are byte-identical for the same inputs whatever the wo
 from __future__ import annotations
 
 import json
-import multiprocessing
 from collections import Counter
-from concurrent.futures import ProcessPoolExecutor
 from pathlib import Path
 from typing import Any, Iterator
 
@@ -19,26 +17,25 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dsq.atomic import atomic_dir
+from dsq import params_schema
+from dsq.atomic import atomic_dir, check_output_dir
 from dsq.config import Field, validate
-from dsq.data.samples import FitSample, SampleSettings, SegSample, fitting_samples, part_surfaces, segmentation_sample
+from dsq.data.samples import (
+    FitSample,
+    SampleSettings,
+    SegSample,
+    fitting_samples,
+    part_surfaces,
+    segmentation_sample,
+)
 from dsq.data.schema import fit_schema, fixed_array, identity_columns, points_array, seg_schema, shard_name
 from dsq.objects.primitives import FAMILIES
 from dsq.objects.splits import SPLIT_NAMES
 from dsq.render.store import read_views
 from dsq.shape.primitive import primitives_from_json
+from dsq.workers import process_pool
 
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**31 - 1),
-    Field("shard.seg_points", "int", 64, 20000),
-    Field("shard.fit_points", "int", 64, 20000),
-    Field("shard.surface_points", "int", 64, 20000),
-    Field("shard.fit_min_points", "int", 3, 20000),
-    Field("shard.composite_parts", "bool"),
-    Field("shard.rows_per_shard", "int", 1, 1_000_000),
-    Field("shard.upsample_noise", "float", 0.0, 0.01),
-    Field("shard.workers", "int", 1, 64),
-]
+FIELDS: list[Field] = params_schema.SHARD
 
 
 class ShardInputError(ValueError):
@@ -175,17 +172,17 @@ def _jobs(seed: int, objects: list[dict[str, Any]], views_dir: Path, settings: S
 def build_shards(params: dict[str, Any], objects_dir: Path, views_dir: Path, out_dir: Path) -> dict[str, Any]:
     """Write ``out_dir/seg`` and ``out_dir/fit`` shards and ``summary.json``; returns the summary."""
     settings = settings_from_params(params)
+    check_output_dir(out_dir, "shard")  # a user's folder is refused before any work
     workers = params["shard"]["workers"]
     rows_per_shard = params["shard"]["rows_per_shard"]
     objects = read_objects_table(objects_dir)
     jobs = list(_jobs(params["seed"], objects, views_dir, settings))
     per_class: dict[str, Counter[str]] = {}
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, "shard") as tmp:
         seg = SplitWriter(tmp / "seg", seg_schema(settings.seg_points), rows_per_shard)
         fit = SplitWriter(tmp / "fit", fit_schema(settings.fit_points, settings.surface_points), rows_per_shard)
         if workers > 1:
-            ctx = multiprocessing.get_context("fork")
-            with ProcessPoolExecutor(workers, mp_context=ctx) as pool:
+            with process_pool(workers, "fork") as pool:  # workers die with this process
                 results = pool.map(shard_object, jobs, chunksize=4)
                 _collect(results, jobs, seg, fit, per_class)
         else:

@@ -32,11 +32,12 @@ from typing import Any
 import numpy as np
 import torch
 
+from dsq import params_schema
 from dsq.config import Field, validate
 from dsq.data.resample import resample
 from dsq.eval.icp import icp_fit
 from dsq.eval.iou import iou_dsqs_mesh
-from dsq.eval.optimisation import MAX_STARTS, fit_by_optimisation, fitting_loss_cm2, refine
+from dsq.eval.optimisation import fit_by_optimisation, fitting_loss_cm2, refine
 from dsq.eval.samples import EvalSample
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
@@ -54,27 +55,7 @@ METHODS: dict[str, str] = {
 #: Observed points used for every method's fitting loss (an even subset of the view).
 LOSS_POINTS = 1024
 
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**31 - 1),
-    Field("evaluate.views_per_object", "int", 1, 64),
-    Field("evaluate.iou_resolution", "int", 64, 512),
-    Field("evaluate.workers", "int", 1, 64),
-    Field("evaluate.optim.starts", "int", 1, MAX_STARTS),
-    Field("evaluate.optim.iterations", "int", 1, 100_000),
-    Field("evaluate.optim.lr", "float", 1e-6, 1.0),
-    Field("evaluate.optim.points", "int", 16, 20_000),
-    Field("evaluate.optim.batch", "int", 1, 4096),
-    Field("evaluate.refine.steps", "int", 1, 100_000),
-    Field("evaluate.refine.lr", "float", 1e-6, 1.0),
-    Field("evaluate.icp.values", "int", 2, 9),
-    Field("evaluate.icp.refine_top", "int", 0, 100_000),
-    Field("evaluate.icp.points", "int", 16, 20_000),
-    Field("evaluate.icp.template_points", "int", 100, 100_000),
-    Field("evaluate.icp.max_distance", "float", 1e-3, 1.0),
-    Field("evaluate.icp.fitness_distance", "float", 1e-3, 1.0),
-    Field("evaluate.icp.iterations", "int", 1, 1000),
-    Field("evaluate.gallery_per_class", "int", 0, 20),
-]
+FIELDS: list[Field] = params_schema.EVALUATE
 
 
 @dataclass
@@ -217,7 +198,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
              thesis_path: Path, root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
     objects.csv, metrics.json, figures/} and return the metrics."""
-    from dsq.atomic import atomic_dir, write_json
+    from dsq.atomic import atomic_dir, check_output_dir, write_json
     from dsq.eval import figures, tables
     from dsq.eval.samples import test_samples
     from dsq.eval.thesis import load_thesis
@@ -226,6 +207,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
 
     validate(params, FIELDS)
     cfg = params["evaluate"]
+    check_output_dir(out_dir / "figures", "evaluate")  # a user's folder is refused before any work
     thesis = load_thesis(thesis_path)
     for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
@@ -244,7 +226,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
     for name, summary in summaries.items():
         if summary:
             tables.write_csv(summary, out_dir / f"{name}.csv")
-    with atomic_dir(out_dir / "figures") as tmp:
+    with atomic_dir(out_dir / "figures", "evaluate") as tmp:
         figures.iou_bars(summaries, thesis, tmp / "iou_bars.png")
         for name in summaries:
             figures.gallery(samples, rows, name, tmp / f"gallery_{name}.png", cfg["gallery_per_class"])

@@ -24,7 +24,8 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dsq.atomic import atomic_dir, atomic_file
+from dsq import params_schema
+from dsq.atomic import atomic_dir, atomic_file, check_output_dir
 from dsq.config import Field, ParamError, lookup, validate
 from dsq.objects.assembly import AssemblyError, SynthObject, assemble
 from dsq.objects.composites import COMPOSITE_BUILDERS, BuildError
@@ -38,18 +39,7 @@ from dsq.shape.primitive import primitives_to_json
 CLASSES: tuple[str, ...] = FAMILIES + tuple(COMPOSITE_BUILDERS)
 
 #: The params this stage reads.
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**32 - 1),
-    Field("synth.classes", "list", choices=CLASSES),
-    Field("synth.objects_per_class", "int", 1, 9999),
-    Field("synth.splits.train", "float", 0.0, 1.0),
-    Field("synth.splits.val", "float", 0.0, 1.0),
-    Field("synth.splits.test", "float", 0.0, 1.0),
-    Field("synth.max_regenerations", "int", 0, 1000),
-    # Below 24 segments a polygonal circle loses over 1 % of its area and the meshes stop
-    # matching their DSQs; above 256 the meshes grow with no visible gain.
-    Field("synth.circle_segments", "int", 24, 256),
-]
+FIELDS: list[Field] = params_schema.SYNTH
 
 
 class SynthError(RuntimeError):
@@ -176,16 +166,18 @@ def synthesise_objects(params: Mapping[str, Any], out_dir: str | Path) -> Summar
     """Validate ``params``, generate every object and write ``out_dir`` atomically.
 
     ``out_dir`` is replaced only once everything is written. Raises :class:`ParamError` for
-    bad params and :class:`SynthError` when an object cannot be generated.
+    bad params, :class:`~dsq.atomic.OutputError` (before any work) when ``out_dir`` is a folder
+    dsq may not replace, and :class:`SynthError` when an object cannot be generated.
     """
     start = time.perf_counter()
     config = check_params(params)
     out_dir = Path(out_dir)
+    check_output_dir(out_dir, "synth")  # a user's folder is refused before any work
     mesh_prefix = _display_path(out_dir / "meshes")
     rows: dict[str, list[Any]] = {name: [] for name in _SCHEMA.names}
     counts: dict[str, dict[str, int]] = {}
     regenerations: dict[str, int] = {}
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, "synth") as tmp:
         (tmp / "meshes").mkdir()
         for cls in config.classes:
             splits = assign_splits(config.objects_per_class, config.splits, rng_for(config.seed, "synth", "split", cls))

@@ -8,24 +8,12 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any
 
+from dsq import params_schema
 from dsq.config import Field, ParamError, lookup, validate
 from dsq.render.camera import Intrinsics
 
 #: The parameters this stage reads (validated at stage start).
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**32 - 1),
-    Field("render.views", "int", 1, 64),
-    Field("render.distance", "float", 0.2, 3.0),
-    Field("render.camera.width", "int", 1, 8192),
-    Field("render.camera.height", "int", 1, 8192),
-    Field("render.camera.fx", "float", 1.0, 1e5),
-    Field("render.camera.fy", "float", 1.0, 1e5),
-    Field("render.camera.cx", "float", 0.0, 8192),
-    Field("render.camera.cy", "float", 0.0, 8192),
-    Field("render.noise_scale", "float", 0.0, 10.0),
-    Field("render.min_points", "int", 1, 10_000_000),
-    Field("render.workers", "int", 1, 64),
-]
+FIELDS: list[Field] = params_schema.RENDER
 
 
 @dataclass(frozen=True)

@@ -10,9 +10,7 @@ in place.
 from __future__ import annotations
 
 import json
-import multiprocessing
 import re
-from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Iterable
@@ -21,14 +19,15 @@ import numpy as np
 import pyarrow as pa
 import pyarrow.parquet as pq
 
-from dsq.atomic import atomic_dir
+from dsq.atomic import atomic_dir, check_output_dir
 from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.render.camera import camera_poses
 from dsq.render.noise import model_description, noisy_depth
-from dsq.render.settings import FIELDS, RenderSettings
 from dsq.render.raycast import box_corners, build_scene, cast_views, face_normals, unproject
+from dsq.render.settings import FIELDS, RenderSettings
 from dsq.render.store import VIEW_SCHEMA, View, read_views, views_table, write_views
 from dsq.seeding import rng_for
+from dsq.workers import process_pool
 
 __all__ = [
     "FIELDS",
@@ -271,20 +270,21 @@ def render_objects(
     With ``settings.workers > 1`` objects are spread over a pool of spawned processes (each
     Embree call single-threaded then, to avoid oversubscription); the output is identical for
     any worker count. Raises :class:`RenderInputError` on an unreadable mesh, leaving
-    ``out_dir`` untouched.
+    ``out_dir`` untouched, and :class:`~dsq.atomic.OutputError` (before any work) when
+    ``out_dir`` is a folder dsq may not replace. The workers die with this process.
     """
     if not isinstance(settings, RenderSettings):
         settings = RenderSettings.from_params(settings)
     out_dir, root = Path(out_dir), Path(root)
+    check_output_dir(out_dir, "render")  # a user's folder is refused before any work
     workers = min(settings.workers, max(objects.num_rows, 1))
-    with atomic_dir(out_dir) as tmp:
+    with atomic_dir(out_dir, "render") as tmp:
         jobs = _jobs(objects, settings, tmp, root, nthreads=0 if workers == 1 else 1)
         if workers == 1:
             stats = [_render_and_write(j) for j in jobs]
         else:
             # spawn, not fork: a forked child inheriting Embree/TBB thread state can deadlock.
-            ctx = multiprocessing.get_context("spawn")
-            pool = ProcessPoolExecutor(max_workers=workers, mp_context=ctx)
+            pool = process_pool(workers, "spawn")  # workers die with this process
             try:
                 chunk = max(1, len(jobs) // (8 * workers))
                 stats = list(pool.map(_render_and_write, jobs, chunksize=chunk))

@@ -17,24 +17,13 @@ from typing import Any, Sequence
 
 import numpy as np
 
+from dsq import params_schema
 from dsq.config import Field, validate
 from dsq.seeding import rng_for
-from dsq.sim.trial import FAILURE_STAGES, METHODS, TrialSettings, trial_scene_config
+from dsq.sim.trial import FAILURE_STAGES, TrialSettings, trial_scene_config
 from dsq.workers import run_in_workers
 
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**31 - 1),
-    Field("grasp.objects", "list"),
-    Field("grasp.trials_per_object", "int", 1, 10_000),
-    Field("grasp.methods", "list", choices=METHODS),
-    Field("grasp.camera", "str", choices=("fixed", "hand")),
-    Field("grasp.workers", "int", 1, 64),
-    Field("grasp.grasp_samples", "int", 20, 100_000),
-    Field("grasp.max_attempts", "int", 1, 1000),
-    Field("grasp.density", "float", 10.0, 20_000.0),
-    Field("grasp.log_rate", "float", 1.0, 500.0),
-    Field("grasp.optim_iterations", "int", 1, 100_000),
-]
+FIELDS: list[Field] = params_schema.GRASP
 
 
 def wilson_interval(successes: int, trials: int, z: float = 1.959963984540054) -> tuple[float, float]:
@@ -231,7 +220,7 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from dsq.atomic import atomic_dir, atomic_file, write_json
+    from dsq.atomic import atomic_dir, atomic_file, check_output_dir, write_json
     from dsq.eval.tables import write_csv
     from dsq.hardware import describe
     from dsq.sim.grasp_figures import success_bars
@@ -241,6 +230,7 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
     validate(params, FIELDS)
     cfg = params["grasp"]
     mesh_sets = _mesh_sets(cfg)
+    check_output_dir(out_dir / "logs", "grasp")  # a user's folder is refused before any work
     if any(m in ("sdsfn", "optim") for m in cfg["methods"]):
         for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
             load_payload(models_dir / name, kind)
@@ -249,7 +239,7 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
     for entry in mesh_sets:
         objects += load_mesh_set(root / entry["folder"], float(entry.get("scale", 1.0)), entry.get("name"))
     out_dir.mkdir(parents=True, exist_ok=True)
-    with atomic_dir(out_dir / "logs") as logs:
+    with atomic_dir(out_dir / "logs", "grasp") as logs:
         jobs = trial_jobs(objects, cfg["methods"], cfg["trials_per_object"], params["seed"], logs)
         rows = run_jobs(jobs, params, models_dir, progress)
         final = out_dir / "logs"

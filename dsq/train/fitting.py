@@ -24,6 +24,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import torch
 
+from dsq import params_schema
 from dsq.config import Field, validate
 from dsq.data.canonical import invert_transform
 from dsq.eval.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
@@ -40,25 +41,7 @@ from dsq.train.runtime import configure_threads, seed_everything, select_device
 
 BENT = ("truncated_torus",)
 
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**31 - 1),
-    Field("train_fit.widths", "ints", 4, 1024),
-    Field("train_fit.k", "int", 2, 64),
-    Field("train_fit.embedding", "int", 8, 4096),
-    Field("train_fit.head", "ints", 4, 4096),
-    Field("train_fit.epochs", "int", 1, 10000),
-    Field("train_fit.samples_per_epoch", "int", 0, 10_000_000),
-    Field("train_fit.batch_size", "int", 2, 4096),
-    Field("train_fit.lr", "float", 1e-6, 1.0),
-    Field("train_fit.weight_decay", "float", 0.0, 1.0),
-    Field("train_fit.z_weight", "float", 0.0, 100.0),
-    Field("train_fit.relative_loss", "bool"),
-    Field("train_fit.balance", "bool"),
-    Field("train_fit.networks", "str", choices=("one", "two")),
-    Field("train_fit.augment_scale", "float", 0.0, 0.5),
-    Field("train_fit.val_iou_resolution", "int", 8, 128),
-    Field("train_fit.device", "str", choices=("auto", "cpu", "cuda")),
-]
+FIELDS: list[Field] = params_schema.TRAIN_FIT
 
 
 def members(cfg: dict[str, Any]) -> dict[str, dict[str, Any]]:
@@ -90,7 +73,7 @@ def predict(nets: dict[str, SDSFN], points: torch.Tensor, batch_size: int, devic
     lowest mean radial distance of the observed points. Returns params (S, 8), pose
     (S, 4, 4) and the chosen member names (S,)."""
     names = list(nets)
-    best_params, best_pose, best_score, chosen = [], [], [], []
+    best_params, best_pose, chosen = [], [], []
     for start in range(0, len(points), batch_size):
         pts = points[start : start + batch_size].to(device)
         outs = [nets[n](pts) for n in names]

@@ -21,6 +21,7 @@ from torch import nn
 from tqdm import tqdm
 
 from dsq.atomic import atomic_file
+from dsq.train.models import ModelError, safe_load, to_plain
 
 
 @dataclass
@@ -68,7 +69,7 @@ def run_epochs(
     fingerprint = config.fingerprint()
 
     if config.checkpoint is not None and config.checkpoint.is_file():
-        state = torch.load(config.checkpoint, map_location="cpu", weights_only=False)
+        state = _read_checkpoint(config.checkpoint)
         if state.get("fingerprint") == fingerprint:
             model.load_state_dict(state["model"])
             optimiser.load_state_dict(state["optimiser"])
@@ -111,10 +112,26 @@ def run_epochs(
                     "fingerprint": fingerprint, "epoch": epoch, "model": model.state_dict(),
                     "optimiser": optimiser.state_dict(),
                     "scheduler": scheduler.state_dict() if scheduler is not None else None,
-                    "best_state": best_state, "best_metric": best_metric, "best_epoch": best_epoch,
-                    "history": history, "torch_rng": torch.get_rng_state(),
+                    "best_state": best_state, "best_metric": float(best_metric), "best_epoch": best_epoch,
+                    "history": to_plain(history, "history"), "torch_rng": torch.get_rng_state(),
                 }, tmp)
     return LoopResult(best_state, best_epoch, best_metric, history)
+
+
+_CHECKPOINT_KEYS = ("fingerprint", "epoch", "model", "optimiser", "scheduler", "best_state", "best_metric",
+                    "best_epoch", "history", "torch_rng")
+
+
+def _read_checkpoint(path: Path) -> dict[str, Any]:
+    """A checkpoint this loop wrote, loaded without unpickling code; :class:`ModelError` otherwise."""
+    hint = "delete it to train from the start"
+    try:
+        state = safe_load(path, "checkpoint")
+    except ModelError as exc:
+        raise ModelError(f"{exc}; {hint}") from None
+    if not isinstance(state, dict) or any(key not in state for key in _CHECKPOINT_KEYS):
+        raise ModelError(f"{path}: not a dsq training checkpoint; {hint}")
+    return state
 
 
 def write_curves(path: Path, history: list[dict[str, float]]) -> None:

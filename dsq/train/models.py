@@ -1,15 +1,46 @@
-"""Model files: ``data/models/<name>.pt`` = weights + the config that builds them + metrics."""
+"""Model files: ``data/models/<name>.pt`` = weights + the config that builds them + metrics.
+
+A model file holds only tensors and plain Python values (dict, list, str, int, float, bool,
+None), and is read with ``torch.load(weights_only=True)``: unpickling a file someone hands us
+must never run code. Anything else in a file (a pickled object, a corrupt archive, a payload
+of the wrong shape) is refused with one :class:`ModelError` line naming the file.
+"""
 
 from __future__ import annotations
 
 from pathlib import Path
 from typing import Any
 
+import numpy as np
 import torch
 
 from dsq.atomic import atomic_file
 
-FORMAT_VERSION = 1
+#: 2: tensors and plain values only (format 1 pickled NumPy scalars and needed unpickling).
+FORMAT_VERSION = 2
+
+RETRAIN_HINT = "retrain it with `dvc repro train_seg train_fit`"
+
+
+class ModelError(ValueError):
+    """A model or checkpoint file that cannot be used; the message is one line naming it."""
+
+
+def to_plain(value: Any, where: str = "payload") -> Any:
+    """``value`` with NumPy scalars turned into Python ones; ``TypeError`` naming ``where`` for
+    anything that is not a tensor or a plain value (the only types ``weights_only`` loads)."""
+    if isinstance(value, np.generic):  # before float: np.float64 is a float subclass, but pickles as NumPy
+        return value.item()
+    if value is None or isinstance(value, (bool, int, float, str, torch.Tensor)):
+        return value
+    if isinstance(value, (list, tuple)):
+        return [to_plain(v, f"{where}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, dict):
+        keys = [k.item() if isinstance(k, np.generic) else k for k in value]  # np.str_ keys pickle as NumPy too
+        if not all(isinstance(k, (str, int)) for k in keys):
+            raise TypeError(f"{where}: keys must be strings or integers")
+        return {k: to_plain(v, f"{where}.{k}") for k, v in zip(keys, value.values())}
+    raise TypeError(f"{where}: {type(value).__name__} is not a tensor or a plain Python value")
 
 
 def save_model(path: Path, kind: str, config: dict[str, Any], states: dict[str, dict], metrics: dict[str, Any]) -> None:
@@ -17,20 +48,58 @@ def save_model(path: Path, kind: str, config: dict[str, Any], states: dict[str, 
     payload = {
         "format": FORMAT_VERSION,
         "kind": kind,
-        "config": config,
+        "config": to_plain(config, "config"),
         "states": {name: {k: v.detach().cpu() for k, v in s.items()} for name, s in states.items()},
-        "metrics": metrics,
+        "metrics": to_plain(metrics, "metrics"),
     }
     with atomic_file(path) as tmp:
         torch.save(payload, tmp)
 
 
-def load_payload(path: Path, kind: str) -> dict[str, Any]:
-    """Read a model file and check its kind; ``ValueError`` with one line otherwise."""
+def safe_load(path: Path, what: str = "model file") -> Any:
+    """``torch.load(path, weights_only=True)`` on the CPU, every failure as one :class:`ModelError` line."""
     path = Path(path)
     if not path.is_file():
-        raise FileNotFoundError(f"{path}: model file not found (run `dvc repro` to train it)")
-    payload = torch.load(path, map_location="cpu", weights_only=False)
-    if not isinstance(payload, dict) or payload.get("kind") != kind or payload.get("format") != FORMAT_VERSION:
-        raise ValueError(f"{path}: not a dsq {kind} model (format {FORMAT_VERSION})")
+        raise ModelError(f"{path}: {what} not found")
+    try:
+        return torch.load(path, map_location="cpu", weights_only=True)
+    except Exception as exc:  # noqa: BLE001 - torch raises assorted types for hostile or broken files
+        text = str(exc)
+        if "Weights only load failed" in text or "Unsupported global" in text:
+            problem = "it holds pickled Python objects, which are not loaded because they could run code"
+        else:
+            first = text.strip().splitlines()[0] if text.strip() else type(exc).__name__
+            problem = f"not a readable torch file ({first[:120]})"
+        raise ModelError(f"{path}: {problem}; a dsq {what} holds only tensors and plain values") from None
+
+
+def load_payload(path: Path, kind: str) -> dict[str, Any]:
+    """Read a model file and check its kind and layout; :class:`ModelError` (one line) otherwise."""
+    path = Path(path)
+    if not path.is_file():
+        raise ModelError(f"{path}: model file not found (run `dvc repro` to train it)")
+    try:
+        payload = safe_load(path)
+    except ModelError as exc:
+        raise ModelError(f"{exc}; if an older dsq wrote it, {RETRAIN_HINT}") from None
+    if not isinstance(payload, dict) or payload.get("kind") != kind:
+        raise ModelError(f"{path}: not a dsq {kind} model")
+    if payload.get("format") != FORMAT_VERSION:
+        raise ModelError(f"{path}: dsq {kind} model of format {payload.get('format')!r}, this dsq reads format "
+                         f"{FORMAT_VERSION}; {RETRAIN_HINT}")
+    states = payload.get("states")
+    layout_ok = (isinstance(payload.get("config"), dict) and isinstance(states, dict) and states
+                 and all(isinstance(s, dict) and all(isinstance(t, torch.Tensor) for t in s.values())
+                         for s in states.values()))
+    if not layout_ok:
+        raise ModelError(f"{path}: dsq {kind} model with a malformed payload (config or weights missing)")
     return payload
+
+
+def load_weights(net: torch.nn.Module, state: dict[str, torch.Tensor], path: Path) -> None:
+    """``net.load_state_dict(state)``; a state that does not fit the network is one :class:`ModelError` line."""
+    try:
+        net.load_state_dict(state)
+    except (RuntimeError, KeyError, TypeError) as exc:
+        first = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
+        raise ModelError(f"{path}: weights do not fit the network its config describes ({first[:120]})") from None

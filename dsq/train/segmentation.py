@@ -14,6 +14,7 @@ from typing import Any
 import numpy as np
 import torch
 
+from dsq import params_schema
 from dsq.config import Field, validate
 from dsq.nets.matching import matched_accuracy, matched_cross_entropy
 from dsq.nets.segmentation import SegmentationNet
@@ -23,23 +24,7 @@ from dsq.train.loop import LoopConfig, run_epochs, write_curves
 from dsq.train.models import save_model
 from dsq.train.runtime import configure_threads, seed_everything, select_device
 
-FIELDS: list[Field] = [
-    Field("seed", "int", 0, 2**31 - 1),
-    Field("train_seg.max_parts", "int", 2, 16),
-    Field("train_seg.widths", "ints", 4, 1024),
-    Field("train_seg.k", "int", 2, 64),
-    Field("train_seg.embedding", "int", 8, 4096),
-    Field("train_seg.head", "ints", 4, 4096),
-    Field("train_seg.dropout", "float", 0.0, 0.9),
-    Field("train_seg.epochs", "int", 1, 10000),
-    Field("train_seg.samples_per_epoch", "int", 0, 10_000_000),
-    Field("train_seg.batch_size", "int", 2, 4096),
-    Field("train_seg.lr", "float", 1e-6, 1.0),
-    Field("train_seg.weight_decay", "float", 0.0, 1.0),
-    Field("train_seg.augment_scale", "float", 0.0, 0.5),
-    Field("train_seg.augment_jitter", "float", 0.0, 0.01),
-    Field("train_seg.device", "str", choices=("auto", "cpu", "cuda")),
-]
+FIELDS: list[Field] = params_schema.TRAIN_SEG
 
 
 def build_net(cfg: dict[str, Any]) -> SegmentationNet:
