@@ -114,6 +114,8 @@ stages:
       - dsq/eval
       - dsq/nets
       - dsq/recognition.py
+      - dsq/visibility.py
+      - dsq/viewpoint.py
       - dsq/hardware.py
       - references/thesis.yaml
       - data/objects
@@ -141,6 +143,8 @@ stages:
       - dsq/grasp
       - dsq/nets
       - dsq/recognition.py
+      - dsq/visibility.py
+      - dsq/viewpoint.py
       - dsq/render
       - dsq/eval/optimisation.py
       - data/objects

@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dsq.cloud_io import CloudError, prepare_cloud, read_cloud
+from dsq.cloud_io import CloudError, pcd_viewpoint, prepare_cloud, read_cloud
 from dsq.outputs import OutputPathError, OutputSet
 
 MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb")
@@ -46,9 +46,15 @@ def _parser() -> argparse.ArgumentParser:
                             "plane passes through the cloud's lowest point along it")
     grasp.add_argument("--max-grasps", type=int, default=20, help="how many grasps to print (default 20)")
     for command in (rec, grasp):
+        command.add_argument("--viewpoint", default=None,
+                             help="where the sensor was, x,y,z in CLOUD's frame (default: a PCD's VIEWPOINT, else "
+                                  "0,0,0 as in a depth camera's own frame); the estimate is refined to agree with "
+                                  "what that view saw; 'none' skips the refinement")
         command.add_argument("--keep-outliers", action="store_true",
                              help="keep statistical outliers (by default they are removed, and their count said)")
-        command.add_argument("--models", type=Path, default=Path("data/models"), help="folder with seg.pt and fit.pt")
+        command.add_argument("--models", type=Path, default=None,
+                             help="folder with seg.pt and fit.pt (default: data/models if trained there, else the "
+                                  "weights shipped in the package)")
         command.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
     return parser
 
@@ -64,23 +70,74 @@ def parse_normal(text: str) -> np.ndarray:
     return values / np.linalg.norm(values)
 
 
-def _check_models(models: Path) -> None:
-    """The model files exist (before torch is imported); their contents are checked on load."""
+def parse_viewpoint(text: str | None, cloud: Path) -> np.ndarray | None:
+    """``--viewpoint``: ``"x,y,z"`` → (3,), ``"none"`` → None, unset → the PCD's VIEWPOINT or the
+    origin; ``ValueError`` naming the problem otherwise."""
+    if text is None:
+        from_file = pcd_viewpoint(cloud)
+        return np.zeros(3) if from_file is None else from_file
+    if text.strip().lower() == "none":
+        return None
+    try:
+        values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
+    except ValueError:
+        raise ValueError(f"--viewpoint must be three numbers x,y,z or 'none', got {text!r}") from None
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise ValueError(f"--viewpoint must be three finite numbers x,y,z or 'none', got {text!r}")
+    return values
+
+
+#: Where ``dvc repro`` writes the trained models, relative to the working folder.
+TRAINED_MODELS = Path("data/models")
+#: The weights shipped inside the package (see its MODEL_CARD.md).
+SHIPPED_MODELS = Path(__file__).resolve().parent / "weights"
+
+
+def _has_models(folder: Path) -> bool:
+    return (folder / "seg.pt").is_file() and (folder / "fit.pt").is_file()
+
+
+def choose_models(given: Path | None) -> tuple[Path, str]:
+    """The model folder to use and why: ``--models``, else ``data/models`` when trained, else
+    the shipped weights; ``FileNotFoundError`` (one line) when the chosen folder lacks a file."""
+    if given is not None:
+        folder, why = given, "--models"
+    elif _has_models(TRAINED_MODELS):
+        folder, why = TRAINED_MODELS, "trained by dvc repro"
+    else:
+        folder, why = SHIPPED_MODELS, "shipped with dsq, see its MODEL_CARD.md"
     for name in ("seg.pt", "fit.pt"):
-        if not (models / name).is_file():
-            raise FileNotFoundError(f"{models / name}: model file not found (run `dvc repro` to train it, "
+        if not (folder / name).is_file():
+            raise FileNotFoundError(f"{folder / name}: model file not found (run `dvc repro` to train it, "
                                     f"or give --models)")
+    return folder, why
 
 
 def _load(args: argparse.Namespace) -> np.ndarray:
     """The checked cloud (n, 3) of ``args.cloud``, outliers removed unless ``--keep-outliers``;
-    then the model files' presence, so that every refusal comes before any note."""
+    then the viewpoint and the model files; notes for stderr go to ``args.notes``."""
     cloud = prepare_cloud(read_cloud(args.cloud), source=args.cloud, remove_outliers=not args.keep_outliers)
-    _check_models(args.models)
+    args.viewpoint = parse_viewpoint(args.viewpoint, args.cloud)
+    if args.viewpoint is not None:
+        from dsq.viewpoint import check_viewpoint
+
+        check_viewpoint(cloud.points, args.viewpoint)
+    args.models, why = choose_models(args.models)
+    args.notes = [f"models: {args.models} ({why})"]
     if cloud.removed:
-        print(f"{args.cloud}: removed {cloud.removed} of {cloud.read} points as outliers "
-              "(--keep-outliers keeps them)", file=sys.stderr)
+        args.notes.append(f"{args.cloud}: removed {cloud.removed} of {cloud.read} points as outliers "
+                          "(--keep-outliers keeps them)")
     return cloud.points
+
+
+def _recogniser(args: argparse.Namespace):
+    """The loaded networks; then the notes of :func:`_load`, once nothing can be refused any more."""
+    from dsq.recognition import Recogniser
+
+    recogniser = Recogniser.load(args.models, args.device)
+    for note in args.notes:
+        print(note, file=sys.stderr)
+    return recogniser
 
 
 def _emit(text: str) -> None:
@@ -107,10 +164,9 @@ def grasp_command(args: argparse.Namespace) -> int:
     points = _load(args)
 
     from dsq.grasp.selection import plan_grasps
-    from dsq.recognition import Recogniser
 
-    recogniser = Recogniser.load(args.models, args.device)
-    dsqs = recogniser.recognise(points)
+    recogniser = _recogniser(args)
+    dsqs = recogniser.recognise(points, args.viewpoint)
     table_point = points[np.argmin(points @ normal)]
     grasps = plan_grasps(dsqs, table_point, normal, np.random.default_rng(0), max_grasps=args.max_grasps)
     result: dict[str, Any] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
@@ -131,11 +187,10 @@ def recognise_command(args: argparse.Namespace) -> int:
     outputs.add("--png", args.png, (".png",))
     points = _load(args)
 
-    from dsq.recognition import Recogniser
     from dsq.shape.primitive import primitives_to_json
 
-    recogniser = Recogniser.load(args.models, args.device)
-    dsqs = recogniser.recognise(points)
+    recogniser = _recogniser(args)
+    dsqs = recogniser.recognise(points, args.viewpoint)
     text = primitives_to_json(dsqs)
     if args.out:
         outputs.set("--out", _write_text(text))

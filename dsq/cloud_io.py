@@ -78,6 +78,24 @@ def _pcd_header(path: Path) -> dict[str, list[str]]:
     return header if "DATA" in header and "FIELDS" in header else {}
 
 
+def pcd_viewpoint(path: str | Path) -> np.ndarray | None:
+    """The sensor position (3,) of a PCD file's ``VIEWPOINT tx ty tz qw qx qy qz`` header line,
+    or None when the file is not a PCD or has no such line; :class:`CloudError` if malformed."""
+    path = Path(path)
+    if path.suffix.lower() != ".pcd" or not path.is_file():
+        return None
+    values = _pcd_header(path).get("VIEWPOINT")
+    if values is None:
+        return None
+    try:
+        numbers = np.array([float(v) for v in values], dtype=np.float64)
+    except ValueError:
+        numbers = np.array([])
+    if numbers.shape != (7,) or not np.all(np.isfinite(numbers)):
+        raise _fail(path, f"malformed PCD VIEWPOINT {' '.join(values)!r}; expected tx ty tz qw qx qy qz")
+    return numbers[:3]
+
+
 def _read_pcd(path: Path) -> np.ndarray:
     import open3d as o3d
 

@@ -118,6 +118,8 @@ EVALUATE: list[Field] = [
     Field("evaluate.optim.batch", "int", 1, 4096),
     Field("evaluate.refine.steps", "int", 1, 100_000),
     Field("evaluate.refine.lr", "float", 1e-6, 1.0),
+    Field("evaluate.visibility.steps", "int", 1, 100_000),
+    Field("evaluate.visibility.optim_iterations", "int", 1, 100_000),
     Field("evaluate.icp.values", "int", 2, 9),
     Field("evaluate.icp.refine_top", "int", 0, 100_000),
     Field("evaluate.icp.points", "int", 16, 20_000),

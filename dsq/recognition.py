@@ -4,6 +4,10 @@ canonical frame of the whole cloud → segmentation → per-part resampling and 
 → SDSFN → poses mapped back into the cloud's frame. Parts seen with too few points are merged
 into the part of their nearest well-seen neighbours; every DSQ carries a fitting score, the
 mean radial distance (m) of its observed points.
+
+Given the viewpoint the cloud was seen from, the union is then refined by
+:func:`dsq.visibility.refine_union`: the observed points on the surface, and the space in front
+of them and around the silhouette left empty (``refine_steps`` Adam steps; 0 switches it off).
 """
 
 from __future__ import annotations
@@ -40,6 +44,8 @@ class Recogniser:
     device: torch.device
     #: Parts with fewer observed points than this are merged into their neighbours.
     min_part_points: int = 30
+    #: Adam steps of the visibility-consistent refinement when a viewpoint is given (0: none).
+    refine_steps: int = 20
 
     @classmethod
     def load(cls, models_dir: str | Path = "data/models", device: str = "auto") -> "Recogniser":
@@ -104,10 +110,32 @@ class Recogniser:
             dsqs.append(dsq)
         return dsqs
 
-    def recognise(self, points: np.ndarray) -> list[DSQ]:
-        """The full-shape estimate of the object seen as ``points`` (n, 3), same frame."""
+    def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray) -> list[DSQ]:
+        """``dsqs`` (one per label of ``labels`` (n,), sorted) refined against the view of
+        ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points."""
+        from dsq.visibility import refine_union, view_evidence
+
+        refined = refine_union(dsqs, view_evidence(points, viewpoint), self.refine_steps)
+        for part, dsq in zip(np.unique(labels), refined):
+            dsq.score = part_score(points[labels == part], dsq)
+        return refined
+
+    def recognise(self, points: np.ndarray, viewpoint: np.ndarray | None = None) -> list[DSQ]:
+        """The full-shape estimate of the object seen as ``points`` (n, 3), same frame; with
+        ``viewpoint`` (3,), where the sensor was in that frame, refined to agree with the view."""
         points = np.asarray(points, dtype=np.float64)
-        return self.fit_parts(points, self.segment(points))
+        labels = self.segment(points)
+        dsqs = self.fit_parts(points, labels)
+        if viewpoint is None or self.refine_steps == 0:
+            return dsqs
+        return self.refine(points, labels, dsqs, viewpoint)
+
+
+def part_score(points: np.ndarray, dsq: DSQ) -> float:
+    """Mean radial distance (m) of ``points`` (n, 3) to ``dsq``, same frame (soft-capped)."""
+    pts = torch.from_numpy(np.asarray(points, dtype=np.float64))[None]
+    params, pose = torch.from_numpy(dsq.params)[None], torch.from_numpy(dsq.pose)[None]
+    return float(surface_radial_distance(pts, params, pose).mean())
 
 
 def merge_small_parts(points: np.ndarray, labels: np.ndarray, min_points: int) -> np.ndarray:

@@ -157,6 +157,16 @@ primitives, candidate and chosen grasps, joint states, object pose, events, outc
 """
 
 
+def _effect(delta: float) -> str:
+    return "helps" if delta > 0.005 else "hurts" if delta < -0.005 else "makes no real change"
+
+
+def _visibility_sentence(vis: dict[str, tuple[float, float]]) -> str:
+    """One clause per method: its IoU with and without the visibility terms, and what that says."""
+    return "; ".join(f"on {name} it {_effect(with_ - without)} ({without:.3f} → {with_:.3f}, {with_ - without:+.3f})"
+                     for name, (with_, without) in vis.items()) + "."
+
+
 def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
@@ -170,6 +180,8 @@ def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tu
     prim, obj = ev["primitives"], ev["objects"]
     p_iou, o_iou = prim["iou_mean"], obj["iou_mean"]
     refine_delta = p_iou["sdsfn_refined"] - p_iou["sdsfn"]
+    vis = {"SDSFN": (p_iou["sdsfn_vis"], p_iou["sdsfn"]), "the optimisation": (p_iou["optim_vis"], p_iou["optim"]),
+           "DSQNet": (o_iou["dsqnet_vis"], o_iou["dsqnet"])}
     profile = params.get("profile", "?")
 
     text = f"""# dsq — evaluation report
@@ -191,6 +203,8 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   partial view does not mean the unseen side is right.
 - **Refinement.** A few robust gradient steps on SDSFN's estimate change its IoU by
   {refine_delta:+.3f} ({'it helps' if refine_delta > 0.005 else 'it does not help' if refine_delta < -0.005 else 'no real change'}).
+- **Visibility-consistent refinement** (the free space in front of the observed points and
+  around the silhouette kept empty): {_visibility_sentence(vis)}
 - **All twelve classes (thesis Table 4.2).** Segmentation + SDSFN (DSQNet) reaches
   **{o_iou['dsqnet']:.3f}** against **{o_iou['icp']:.3f}** for multi-start ICP against a
   primitive library on the same segments, a margin of {obj['dsqnet_minus_icp']:+.3f}, on
@@ -211,7 +225,9 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   *Optimisation*: Adam on the mean squared radial distance of the visible points over all
   eight shape parameters and the pose, several starts, best final loss kept, no z-axis term.
   *SDSFN + refinement*: SDSFN's estimate after a few robust (pseudo-Huber) gradient steps on
-  the visible points. *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
+  the visible points. *… + visibility*: the estimate refined (or, for the optimisation, fitted) with two more
+  terms, free space along the observed rays and outside the silhouette, from the stored camera
+  position (`dsq/visibility.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
   ICP*: the same segments, each matched against a library of exact primitive shapes (5 values
   per shape parameter per family, sized relative to the segment) by open3d point-to-plane ICP
   from several orientations; the highest fitness wins.

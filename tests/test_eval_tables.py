@@ -24,8 +24,10 @@ def test_views_are_seeded_distinct_and_per_object() -> None:
 
 def _rows() -> list[dict]:
     rows = []
-    for cls, ious in (("box", {"sdsfn": [0.8, 0.6], "optim": [0.4, 0.2], "sdsfn_refined": [0.7, 0.7]}),
-                      ("cone", {"sdsfn": [0.9, 0.9], "optim": [0.5, 0.3], "sdsfn_refined": [0.8, 0.6]})):
+    for cls, ious in (("box", {"sdsfn": [0.8, 0.6], "optim": [0.4, 0.2], "sdsfn_refined": [0.7, 0.7],
+                               "sdsfn_vis": [0.9, 0.7], "optim_vis": [0.6, 0.4]}),
+                      ("cone", {"sdsfn": [0.9, 0.9], "optim": [0.5, 0.3], "sdsfn_refined": [0.8, 0.6],
+                                "sdsfn_vis": [0.9, 0.8], "optim_vis": [0.5, 0.5]})):
         for method, values in ious.items():
             for i, v in enumerate(values):
                 rows.append({"sample_id": f"{cls}-{i}", "class": cls, "method": method, "table": "primitives",
@@ -41,7 +43,9 @@ def test_summary_statistics_and_headline(tmp_path: Path) -> None:
     assert np.isclose(box["optim_time_ms_median"], 15.0) and np.isclose(box["optim_fit_loss_cm2"], 0.015)
     overall = summary[-1]
     assert overall["count"] == 4 and np.isclose(overall["sdsfn_iou_mean"], 0.8)
-    assert np.isclose(headline({"primitives": summary})["primitives"]["sdsfn_minus_optim"], 0.8 - 0.35)
+    top = headline({"primitives": summary})["primitives"]
+    assert np.isclose(top["sdsfn_minus_optim"], 0.8 - 0.35)
+    assert np.isclose(top["sdsfn_vis_minus_sdsfn"], 0.825 - 0.8) and np.isclose(top["optim_vis_minus_optim"], 0.15)
     write_csv(summary, tmp_path / "t.csv")
     back = read_csv(tmp_path / "t.csv")
     assert [r["class"] for r in back] == ["box", "cone", "all"]
@@ -65,3 +69,14 @@ def test_reference_file_loads_and_bad_values_are_named(tmp_path: Path) -> None:
         load_thesis(bad)
     with pytest.raises(ThesisFileError, match="not found"):
         load_thesis(tmp_path / "missing.yaml")
+
+
+def test_the_visibility_sentence_follows_the_numbers() -> None:
+    from dsq.reporting import _visibility_sentence
+
+    better = _visibility_sentence({"SDSFN": (0.80, 0.70)})
+    worse = _visibility_sentence({"SDSFN": (0.70, 0.80)})
+    same = _visibility_sentence({"SDSFN": (0.702, 0.700)})
+    assert "helps" in better and "+0.100" in better
+    assert "hurts" in worse and "-0.100" in worse
+    assert "no real change" in same

@@ -21,12 +21,15 @@ from dsq.shape.primitive import primitives_from_json
 from tests.conftest import ROOT, run_in
 
 
-def _rendered_sphere(radius: float = 0.03, view: int = 5) -> tuple[trimesh.Trimesh, np.ndarray]:
-    """An icosphere rendered by the project's camera from one view: mesh, points (n, 3)."""
+def _rendered_sphere(radius: float = 0.03, view: int = 5, camera: bool = False):
+    """An icosphere rendered by the project's camera from one view: mesh, points (n, 3), and
+    with ``camera`` the optical centre (3,)."""
     sphere = trimesh.creation.icosphere(subdivisions=4, radius=radius)
     mesh = LabelledMesh(np.asarray(sphere.vertices), np.asarray(sphere.faces), np.zeros(len(sphere.faces), np.int64))
     settings = RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml"))
     views, _ = render_mesh(mesh, "test-sphere", settings)
+    if camera:
+        return sphere, views[view].points.astype(np.float64), views[view].camera_pose[:3, 3].copy()
     return sphere, views[view].points.astype(np.float64)
 
 
@@ -35,14 +38,16 @@ def _recognise(args: list[str], cwd: Path) -> "subprocess.CompletedProcess":  # 
 
 
 def test_sphere_round_trip_with_the_tiny_model(tiny_repo: Path, tmp_path: Path) -> None:
-    sphere, points = _rendered_sphere()
+    sphere, points, camera = _rendered_sphere(camera=True)
     # Move the cloud to an arbitrary frame: the command must answer in that frame.
     rotation = trimesh.transformations.rotation_matrix(0.7, [1, 2, 3])
     rotation[:3, 3] = [0.3, -0.2, 0.5]
     cloud = points @ rotation[:3, :3].T + rotation[:3, 3]
+    viewpoint = rotation[:3, :3] @ camera + rotation[:3, 3]
     write_cloud_ply(tmp_path / "sphere.ply", cloud)
     out, mesh, png = tmp_path / "shapes.json", tmp_path / "union.ply", tmp_path / "view.png"
     run = _recognise([str(tmp_path / "sphere.ply"), "--out", str(out), "--mesh", str(mesh), "--png", str(png),
+                      "--viewpoint", ",".join(f"{v:.6f}" for v in viewpoint),
                       "--models", str(tiny_repo / "data/models")], tiny_repo)
     assert run.returncode == 0, run.stderr[-2000:]
     dsqs = primitives_from_json(out.read_text())

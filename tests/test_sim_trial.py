@@ -162,9 +162,11 @@ def test_grasp_command_plans_on_a_rendered_box(tiny_repo: Path, tmp_path: Path) 
     views, _ = render_mesh(mesh, "test-box", RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
     # Stand the box on a table at z = 0 (the cloud's lowest point is taken as the table).
     points = views[3].points.astype(np.float64) + [0.0, 0.0, 0.045]
+    camera = views[3].camera_pose[:3, 3] + [0.0, 0.0, 0.045]
     write_cloud_ply(tmp_path / "box.ply", points)
     out = tmp_path / "grasps.json"
     run = run_in([sys.executable, "-m", "dsq", "grasp", str(tmp_path / "box.ply"), "--out", str(out),
+                  "--viewpoint", ",".join(f"{v:.6f}" for v in camera),
                   "--models", str(tiny_repo / "data/models")], tiny_repo, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(out.read_text())

@@ -9,11 +9,15 @@ method          table    what it does with the partial cloud of one view
 sdsfn           4.1      the whole cloud as one primitive → SDSFN (no segmentation)
 optim           4.1      the whole cloud → gradient-descent fit of the visible points
 sdsfn_refined   4.1      SDSFN's estimate → a few robust gradient steps on the visible points
+sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.visibility)
+optim_vis       4.1      gradient-descent fit with the free-space and silhouette terms added
 dsqnet          4.2      segmentation network → SDSFN per part (the recognition pipeline)
+dsqnet_vis      4.2      DSQNet's union → visibility-consistent refinement, all parts at once
 icp             4.2      the same segmentation → multi-start ICP per part against a library
 ==============  =======  ==================================================================
 
 Table 4.1 covers the samples of the six primitive classes, Table 4.2 those of all twelve.
+The visibility methods see the view from its stored camera position (``EvalSample.camera``).
 
 Work is spread over ``evaluate.workers`` spawned processes (one torch thread each): one job
 per sample for the per-sample methods, and one job per chunk of ``evaluate.optim.batch``
@@ -42,6 +46,7 @@ from dsq.eval.samples import EvalSample
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_to_json
+from dsq.visibility import fit_with_visibility, refine_union, view_evidence
 from dsq.workers import run_in_workers
 
 #: Method → the thesis table it belongs to.
@@ -49,7 +54,10 @@ METHODS: dict[str, str] = {
     "sdsfn": "primitives",
     "optim": "primitives",
     "sdsfn_refined": "primitives",
+    "sdsfn_vis": "primitives",
+    "optim_vis": "primitives",
     "dsqnet": "objects",
+    "dsqnet_vis": "objects",
     "icp": "objects",
 }
 #: Observed points used for every method's fitting loss (an even subset of the view).
@@ -127,14 +135,28 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
         seconds = time.perf_counter() - start
         rows.append(_row(sample, "sdsfn_refined", [refined], seconds + rows[0].time_ms / 1000.0, cfg, root_path,
                          loss_points))
+        start = time.perf_counter()
+        evidence = view_evidence(sample.points, sample.camera)
+        visible = refine_union(whole, evidence, cfg["visibility"]["steps"])
+        seconds = time.perf_counter() - start
+        rows.append(_row(sample, "sdsfn_vis", visible, seconds + rows[0].time_ms / 1000.0, cfg, root_path,
+                         loss_points))
+        start = time.perf_counter()
+        fitted = fit_with_visibility(evidence, cfg["optim"]["starts"], cfg["visibility"]["optim_iterations"],
+                                     cfg["optim"]["lr"])
+        rows.append(_row(sample, "optim_vis", [fitted], time.perf_counter() - start, cfg, root_path, loss_points))
     with torch.no_grad():
         start = time.perf_counter()
         labels = recogniser.segment(sample.points)
         seg_seconds = time.perf_counter() - start
         start = time.perf_counter()
         parts = recogniser.fit_parts(sample.points, labels)
-        rows.append(_row(sample, "dsqnet", parts, seg_seconds + time.perf_counter() - start, cfg, root_path,
-                         loss_points))
+        dsqnet_seconds = seg_seconds + time.perf_counter() - start
+        rows.append(_row(sample, "dsqnet", parts, dsqnet_seconds, cfg, root_path, loss_points))
+    start = time.perf_counter()
+    refined_parts = refine_union(parts, view_evidence(sample.points, sample.camera), cfg["visibility"]["steps"])
+    rows.append(_row(sample, "dsqnet_vis", refined_parts, dsqnet_seconds + time.perf_counter() - start, cfg,
+                     root_path, loss_points))
     start = time.perf_counter()
     icp_cfg = cfg["icp"]
     view = sample.points.mean(axis=0) - sample.camera

@@ -17,7 +17,8 @@ from dsq.shape.surface import sample_surface
 
 #: Display names of the methods.
 LABELS = {"sdsfn": "SDSFN", "optim": "optimisation", "sdsfn_refined": "SDSFN + refinement",
-          "dsqnet": "DSQNet (seg. + SDSFN)", "icp": "multi-start ICP"}
+          "sdsfn_vis": "SDSFN + visibility", "optim_vis": "optimisation + visibility",
+          "dsqnet": "DSQNet (seg. + SDSFN)", "icp": "multi-start ICP", "dsqnet_vis": "DSQNet + visibility"}
 TITLES = {"primitives": "Table 4.1 — single primitives", "objects": "Table 4.2 — all twelve classes"}
 
 

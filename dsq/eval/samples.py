@@ -51,19 +51,21 @@ def pick_views(seed: int, object_id: str, available: list[int], count: int) -> l
     return sorted(int(v) for v in rng.choice(np.asarray(sorted(available)), size=take, replace=False))
 
 
-def test_samples(objects_dir: Path, views_dir: Path, seed: int, views_per_object: int) -> list[EvalSample]:
-    """The samples of every test-split object, in object-table order, then view order."""
+def test_samples(objects_dir: Path, views_dir: Path, seed: int, views_per_object: int,
+                 split: str = "test") -> list[EvalSample]:
+    """The samples of every object of ``split`` (the test split unless told: ``val`` is for
+    tuning), in object-table order, then view order."""
     table_path = Path(objects_dir) / "objects.parquet"
     if not table_path.is_file():
         raise EvaluationInputError(f"objects table not found: {table_path}")
     rows = pq.read_table(table_path, columns=["object_id", "class", "split", "parts", "mesh"]).to_pylist()
     samples = []
     for row in rows:
-        if row["split"] != "test":
+        if row["split"] != split:
             continue
         path = Path(views_dir) / f"{row['object_id']}.parquet"
         if not path.is_file():
-            raise EvaluationInputError(f"views of test object {row['object_id']} not found: {path}")
+            raise EvaluationInputError(f"views of {split} object {row['object_id']} not found: {path}")
         views = {v.view: v for v in read_views(path)}
         parts = primitives_from_json(row["parts"])
         for index in pick_views(seed, row["object_id"], list(views), views_per_object):
@@ -73,5 +75,5 @@ def test_samples(objects_dir: Path, views_dir: Path, seed: int, views_per_object
                 view=index, points=v.points.astype(np.float64), labels=v.labels.astype(np.int64),
                 camera=v.camera_centre.copy(), mesh=row["mesh"], parts=parts))
     if not samples:
-        raise EvaluationInputError(f"no test-split objects with views in {objects_dir} / {views_dir}")
+        raise EvaluationInputError(f"no {split}-split objects with views in {objects_dir} / {views_dir}")
     return samples

@@ -38,8 +38,8 @@ PREDICTION_SCHEMA = pa.schema([
 ])
 
 TABLE_METHODS: dict[str, tuple[str, ...]] = {
-    "primitives": ("sdsfn", "optim", "sdsfn_refined"),
-    "objects": ("dsqnet", "icp"),
+    "primitives": ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis"),
+    "objects": ("dsqnet", "icp", "dsqnet_vis"),
 }
 
 
@@ -126,7 +126,10 @@ def headline(summaries: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     if "primitives" in out:
         iou = out["primitives"]["iou_mean"]
         out["primitives"]["sdsfn_minus_optim"] = iou["sdsfn"] - iou["optim"]
+        out["primitives"]["sdsfn_vis_minus_sdsfn"] = iou["sdsfn_vis"] - iou["sdsfn"]
+        out["primitives"]["optim_vis_minus_optim"] = iou["optim_vis"] - iou["optim"]
     if "objects" in out:
         iou = out["objects"]["iou_mean"]
         out["objects"]["dsqnet_minus_icp"] = iou["dsqnet"] - iou["icp"]
+        out["objects"]["dsqnet_vis_minus_dsqnet"] = iou["dsqnet_vis"] - iou["dsqnet"]
     return out

@@ -84,11 +84,11 @@ def _estimator(method: str, optim_iterations: int) -> Any:
     from dsq.data.resample import resample
     from dsq.eval.optimisation import fit_by_optimisation
 
-    def sdsfn(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray) -> list:
+    def sdsfn(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray, viewpoint: np.ndarray) -> list:
         with torch.no_grad():
-            return _recogniser().recognise(points)
+            return _recogniser().recognise(points, viewpoint)
 
-    def optim(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray) -> list:
+    def optim(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray, viewpoint: np.ndarray) -> list:
         with torch.no_grad():
             labels = _recogniser().segment(points)
         clouds = [resample(points[labels == p], 256, rng_for(0, "grasp-optim", int(p)), 0.0005)[0].astype(np.float64)

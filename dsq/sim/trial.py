@@ -298,7 +298,7 @@ def _in_bin(scene: Scene, mesh_vertices: np.ndarray) -> bool:
     return bool(over_floor and world[:, 2].min() < cfg.table_top + cfg.bin_height)
 
 
-Estimator = Callable[[np.ndarray, np.ndarray, np.ndarray], list[DSQ]]
+Estimator = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], list[DSQ]]
 
 
 def run_trial(
@@ -320,8 +320,8 @@ def run_trial(
     ``gt``). ``seed_rng`` draws the placement first, so every method meets the same placement
     for the same generator seed. ``perceive(scene, camera_pose, rng)`` returns the object's
     observed points (n, 3), the table point (3,) and normal (3,), world frame;
-    ``estimate(points, table_point, table_normal)`` the DSQs (world frame) for ``sdsfn`` /
-    ``optim``; ``plan_raw(points, table_point, table_normal, rng, viewpoint=…)`` the grasps of
+    ``estimate(points, table_point, table_normal, viewpoint)`` the DSQs (world frame) for
+    ``sdsfn`` / ``optim``, ``viewpoint`` (3,) the camera's optical centre; ``plan_raw(points, table_point, table_normal, rng, viewpoint=…)`` the grasps of
     ``raw``. ``log``: a :class:`dsq.sim.trial_log.TrialLogger` or None.
     """
     if method not in METHODS:
@@ -367,7 +367,7 @@ def run_trial(
         dsqs = []
     else:
         assert estimate is not None
-        dsqs = estimate(points, table_point, table_normal) if len(points) else []
+        dsqs = estimate(points, table_point, table_normal, cam[:3, 3]) if len(points) else []
     estimate_ms = 1000.0 * (time.perf_counter() - began)
     if log is not None and dsqs:
         log.primitives(t, dsqs)
