@@ -300,3 +300,18 @@ def test_a_stage_names_an_unknown_params_key_with_its_nearest_known_key(tmp_path
     assert run.returncode == 2 and _one_line(run.stderr), run.stderr
     assert "'grasp.mesh_set'" in run.stderr and "did you mean 'grasp.mesh_sets'" in run.stderr
     assert not (tmp_path / "objects").exists()
+
+
+def test_a_read_only_output_folder_is_refused_before_any_work(cloud: Path, tmp_path: Path,
+                                                              monkeypatch: pytest.MonkeyPatch, capsys) -> None:
+    import errno
+    import tempfile
+
+    def read_only(*args, **kwargs):  # what mkstemp raises in a read-only folder (root ignores chmod)
+        raise OSError(errno.EROFS, "Read-only file system")
+
+    monkeypatch.setattr(tempfile, "mkstemp", read_only)
+    status = cli.main(["recognise", str(cloud), "--out", str(tmp_path / "o.json"), "--models", str(tmp_path)])
+    err = capsys.readouterr().err
+    assert status == 2 and _one_line(err) and "--out" in err and "Read-only file system" in err, err
+    assert list(tmp_path.iterdir()) == []
