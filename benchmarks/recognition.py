@@ -1,11 +1,13 @@
-"""Recognition speed: median milliseconds per object for segmentation + fitting.
+"""Recognition speed: median milliseconds per object for segmentation + fitting, without and
+with the visibility-consistent refinement.
 
     python benchmarks/recognition.py [--models data/models] [--objects 60]
 
 Runs ``Recogniser.recognise`` (the code path of ``python -m dsq recognise``) on one rendered
 view of each test-split object in ``data/views`` (raw partial clouds, every class), after a
-warm-up, and prints the median, 90th percentile and the hardware. Thesis: 36 ms per object
-on a GPU.
+warm-up, first without a viewpoint, then with the view's camera centre (so with the
+refinement), and prints the medians, 90th percentiles and the hardware. Targets on 2 CPU
+threads: 50 ms without the refinement, 150 ms with it. Thesis: 36 ms per object on a GPU.
 """
 
 from __future__ import annotations
@@ -43,19 +45,25 @@ def main() -> None:
     clouds = []
     for object_id in chosen:
         views = read_views(args.views / f"{object_id}.parquet")
-        clouds.append(views[int(rng.integers(len(views)))].points.astype(np.float64))
-    for cloud in clouds[:3]:
-        recogniser.recognise(cloud)  # warm-up
-    times, parts = [], []
-    for cloud in clouds:
+        view = views[int(rng.integers(len(views)))]
+        clouds.append((view.points.astype(np.float64), view.camera_centre.copy()))
+    for cloud, camera in clouds[:3]:
+        recogniser.recognise(cloud, camera)  # warm-up
+    times, refined, parts = [], [], []
+    for cloud, camera in clouds:
         began = time.perf_counter()
         parts.append(len(recogniser.recognise(cloud)))
         times.append((time.perf_counter() - began) * 1000)
+        began = time.perf_counter()
+        recogniser.recognise(cloud, camera)
+        refined.append((time.perf_counter() - began) * 1000)
     print(json.dumps({
         "objects": len(clouds),
         "median_ms": round(float(np.median(times)), 1),
         "p90_ms": round(float(np.percentile(times, 90)), 1),
-        "mean_points": round(float(np.mean([len(c) for c in clouds]))),
+        "with_refinement_median_ms": round(float(np.median(refined)), 1),
+        "with_refinement_p90_ms": round(float(np.percentile(refined, 90)), 1),
+        "mean_points": round(float(np.mean([len(c) for c, _ in clouds]))),
         "mean_parts": round(float(np.mean(parts)), 2),
         "device": args.device,
         "threads": cores,

@@ -235,9 +235,6 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
 def _adam(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeights, steps: int, lr: float,
           bending: bool, runs: int, parts: int, scale: torch.Tensor
           ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    raw = raw0.clone().requires_grad_(True)
-    optimiser = torch.optim.Adam([raw], lr=lr)
-
     def loss_of(r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         params, pose = decode(r.reshape(-1, 17), scale, bending)
         params, pose = params.reshape(runs, parts, 8), pose.reshape(runs, parts, 4, 4)
@@ -247,11 +244,20 @@ def _adam(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeights
                  + weights.silhouette * terms["silhouette"] + weights.prior * prior)
         return total, params, pose
 
-    for _ in range(steps):
+    # Adam (Kingma & Ba 2015, torch's defaults) written out on the one tensor: constructing
+    # torch.optim.Adam imports torch._dynamo, a second of start-up for every command-line call.
+    beta1, beta2, eps = 0.9, 0.999, 1e-8
+    raw = raw0.clone()
+    first, second = torch.zeros_like(raw), torch.zeros_like(raw)
+    for step in range(1, steps + 1):
+        raw.requires_grad_(True)
         total, _, _ = loss_of(raw)
-        optimiser.zero_grad(set_to_none=True)
-        total.sum().backward()  # runs are independent: the sum optimises each one
-        optimiser.step()
+        (grad,) = torch.autograd.grad(total.sum(), raw)  # runs are independent: the sum optimises each one
+        with torch.no_grad():
+            first.mul_(beta1).add_(grad, alpha=1 - beta1)
+            second.mul_(beta2).addcmul_(grad, grad, value=1 - beta2)
+            denominator = (second / (1 - beta2**step)).sqrt() + eps
+            raw = (raw - lr * (first / (1 - beta1**step)) / denominator).detach()
     with torch.no_grad():
         total, params, pose = loss_of(raw)
     return params, pose, total
