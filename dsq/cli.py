@@ -24,7 +24,7 @@ from typing import Any
 
 import numpy as np
 
-from dsq.cloud_io import CloudError, pcd_viewpoint, prepare_cloud, read_cloud
+from dsq.cloud_io import CloudError, check_points, pcd_viewpoint, prepare_cloud, read_cloud
 from dsq.outputs import OutputPathError, OutputSet
 
 MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb")
@@ -49,7 +49,8 @@ def _parser() -> argparse.ArgumentParser:
         command.add_argument("--viewpoint", default=None,
                              help="where the sensor was, x,y,z in CLOUD's frame (default: a PCD's VIEWPOINT, else "
                                   "0,0,0 as in a depth camera's own frame); the estimate is refined to agree with "
-                                  "what that view saw; 'none' skips the refinement")
+                                  "what that view saw; 'none' skips the refinement. Write --viewpoint=-0.3,0,0.5 "
+                                  "when it starts with a minus sign")
         command.add_argument("--keep-outliers", action="store_true",
                              help="keep statistical outliers (by default they are removed, and their count said)")
         command.add_argument("--models", type=Path, default=None,
@@ -114,15 +115,21 @@ def choose_models(given: Path | None) -> tuple[Path, str]:
 
 
 def _load(args: argparse.Namespace) -> np.ndarray:
-    """The checked cloud (n, 3) of ``args.cloud``, outliers removed unless ``--keep-outliers``;
-    then the viewpoint and the model files; notes for stderr go to ``args.notes``."""
-    cloud = prepare_cloud(read_cloud(args.cloud), source=args.cloud, remove_outliers=not args.keep_outliers)
+    """The checked cloud (n, 3) of ``args.cloud``, outliers removed unless ``--keep-outliers``.
+
+    Cheap checks first (the cloud's shape, values and count, the viewpoint's form, the model
+    files' presence), so those refusals come before open3d and torch are imported; then the
+    outlier filter, the geometric checks and the viewpoint against the cloud. Notes for stderr
+    go to ``args.notes``.
+    """
+    points = check_points(read_cloud(args.cloud), source=args.cloud)
     args.viewpoint = parse_viewpoint(args.viewpoint, args.cloud)
+    args.models, why = choose_models(args.models)
+    cloud = prepare_cloud(points, source=args.cloud, remove_outliers=not args.keep_outliers)
     if args.viewpoint is not None:
         from dsq.viewpoint import check_viewpoint
 
         check_viewpoint(cloud.points, args.viewpoint)
-    args.models, why = choose_models(args.models)
     args.notes = [f"models: {args.models} ({why})"]
     if cloud.removed:
         args.notes.append(f"{args.cloud}: removed {cloud.removed} of {cloud.read} points as outliers "
@@ -131,13 +138,20 @@ def _load(args: argparse.Namespace) -> np.ndarray:
 
 
 def _recogniser(args: argparse.Namespace):
-    """The loaded networks; then the notes of :func:`_load`, once nothing can be refused any more."""
+    """The loaded networks of ``args.models``."""
     from dsq.recognition import Recogniser
 
-    recogniser = Recogniser.load(args.models, args.device)
+    return Recogniser.load(args.models, args.device)
+
+
+def _finish(args: argparse.Namespace, outputs: OutputSet, text: str) -> int:
+    """Write every output, then the notes of :func:`_load` (stderr), then ``text`` (stdout):
+    once the files are written nothing can fail any more."""
+    outputs.commit()
     for note in args.notes:
         print(note, file=sys.stderr)
-    return recogniser
+    _emit(text)
+    return 0
 
 
 def _emit(text: str) -> None:
@@ -173,11 +187,9 @@ def grasp_command(args: argparse.Namespace) -> int:
     text = json.dumps(result, indent=2)
     if args.out:
         outputs.set("--out", _write_text(text))
-    outputs.commit()
     if not grasps:
-        print("no collision-free grasp fits the Panda hand on this object", file=sys.stderr)
-    _emit(text)
-    return 0
+        args.notes.append("no collision-free grasp fits the Panda hand on this object")
+    return _finish(args, outputs, text)
 
 
 def recognise_command(args: argparse.Namespace) -> int:
@@ -204,9 +216,7 @@ def recognise_command(args: argparse.Namespace) -> int:
 
         outputs.set("--png", lambda tmp: cloud_and_shapes_png(points, dsqs, tmp,
                                                                title=f"{args.cloud.name}: {len(dsqs)} parts"))
-    outputs.commit()
-    _emit(json.dumps(json.loads(text), indent=2))
-    return 0
+    return _finish(args, outputs, json.dumps(json.loads(text), indent=2))
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -225,8 +225,9 @@ OUTLIER_MIN_CLUSTER: float = 0.005
 _MM_MIN_OBJECT = 0.01
 
 
-def _check_points(points: np.ndarray, min_points: int, source: str | Path | None) -> np.ndarray:
-    """Shape, emptiness, finiteness and count; returns (n, 3) float64 (contiguous)."""
+def check_points(points: np.ndarray, min_points: int = 50, source: str | Path | None = None) -> np.ndarray:
+    """The cheap checks of ``points`` (n, 3): shape, emptiness, finiteness and count (at least
+    ``min_points``); returns them as (n, 3) float64 (contiguous), or :class:`CloudError`."""
     points = np.asarray(points)
     if points.ndim != 2 or points.shape[1] != 3:
         raise _fail(source, f"points have shape {points.shape}; expected (n, 3)")
@@ -317,7 +318,7 @@ def validate_cloud(
     (``load_cloud(..., remove_outliers=True)``, :func:`prepare_cloud`). Returns the points as
     (n, 3) float64.
     """
-    points = _check_points(points, min_points, source)
+    points = check_points(points, min_points, source)
     _check_extent(points, max_extent, source)
     _check_spread(points, source)
     return points
@@ -477,7 +478,7 @@ def prepare_cloud(
     with its defaults, then :func:`validate_cloud` on what is left (an error then says how many
     points were removed).
     """
-    checked = _check_points(points, min_points, source)
+    checked = check_points(points, min_points, source)
     kept, removed = (_remove_outliers(checked) if remove_outliers else (checked, 0))
     try:
         valid = validate_cloud(kept, min_points=min_points, max_extent=max_extent, source=source)

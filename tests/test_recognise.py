@@ -47,7 +47,7 @@ def test_sphere_round_trip_with_the_tiny_model(tiny_repo: Path, tmp_path: Path) 
     write_cloud_ply(tmp_path / "sphere.ply", cloud)
     out, mesh, png = tmp_path / "shapes.json", tmp_path / "union.ply", tmp_path / "view.png"
     run = _recognise([str(tmp_path / "sphere.ply"), "--out", str(out), "--mesh", str(mesh), "--png", str(png),
-                      "--viewpoint", ",".join(f"{v:.6f}" for v in viewpoint),
+                      "--viewpoint=" + ",".join(f"{v:.6f}" for v in viewpoint),
                       "--models", str(tiny_repo / "data/models")], tiny_repo)
     assert run.returncode == 0, run.stderr[-2000:]
     dsqs = primitives_from_json(out.read_text())
@@ -75,7 +75,7 @@ def test_bad_clouds_get_one_line(tmp_path: Path, content: np.ndarray | None, mes
     path = tmp_path / "cloud.npy"
     if content is not None:
         np.save(path, content)
-    run = _recognise([str(path), "--models", str(tmp_path / "no-models")], ROOT)
+    run = _recognise([str(path)], ROOT)  # data/models or the shipped weights: the cloud is refused first
     assert run.returncode == 2
     assert run.stderr.startswith("error: ") and run.stderr.count("\n") == 1 and "Traceback" not in run.stderr
     assert message.lower() in run.stderr.lower()

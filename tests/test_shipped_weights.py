@@ -48,7 +48,7 @@ def test_the_cli_falls_back_to_the_shipped_weights_and_says_so(tmp_path: Path) -
     points, camera = _box_view()
     write_cloud_ply(tmp_path / "box.ply", points)
     run = run_in([sys.executable, "-m", "dsq", "recognise", str(tmp_path / "box.ply"), "--out", str(tmp_path / "o.json"),
-                  "--viewpoint", ",".join(f"{v:.6f}" for v in camera)], tmp_path, timeout=300)
+                  "--viewpoint=" + ",".join(f"{v:.6f}" for v in camera)], tmp_path, timeout=300)
     assert run.returncode == 0, run.stderr
     assert f"models: {SHIPPED_MODELS} (shipped" in run.stderr
     assert primitives_from_json((tmp_path / "o.json").read_text()) and json.loads(run.stdout)["primitives"]

@@ -166,7 +166,7 @@ def test_grasp_command_plans_on_a_rendered_box(tiny_repo: Path, tmp_path: Path) 
     write_cloud_ply(tmp_path / "box.ply", points)
     out = tmp_path / "grasps.json"
     run = run_in([sys.executable, "-m", "dsq", "grasp", str(tmp_path / "box.ply"), "--out", str(out),
-                  "--viewpoint", ",".join(f"{v:.6f}" for v in camera),
+                  "--viewpoint=" + ",".join(f"{v:.6f}" for v in camera),
                   "--models", str(tiny_repo / "data/models")], tiny_repo, timeout=300)
     assert run.returncode == 0, run.stderr[-2000:]
     result = json.loads(out.read_text())

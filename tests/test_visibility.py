@@ -113,8 +113,7 @@ def test_malformed_viewpoints_get_one_line(tmp_path: Path, text: str, message: s
 def test_a_viewpoint_inside_the_cloud_gets_one_line(tmp_path: Path) -> None:
     cloud = np.random.default_rng(0).normal(size=(500, 3)) * 0.03
     np.save(tmp_path / "cloud.npy", cloud)
-    run = run_in([sys.executable, "-m", "dsq", "recognise", str(tmp_path / "cloud.npy"), "--models", str(tmp_path)],
-                 ROOT)
+    run = run_in([sys.executable, "-m", "dsq", "recognise", str(tmp_path / "cloud.npy")], ROOT)
     assert run.returncode == 2 and run.stderr.count("\n") == 1 and "inside the cloud" in run.stderr, run.stderr
 
 
