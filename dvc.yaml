@@ -112,6 +112,7 @@ stages:
     deps:
       - stages/evaluate.py
       - dsq/eval
+      - dsq/render
       - dsq/nets
       - dsq/recognition.py
       - dsq/visibility.py
@@ -125,11 +126,13 @@ stages:
     params:
       - seed
       - synth.classes
+      - render
       - evaluate
     outs:
       - reports/eval/predictions.parquet
       - reports/eval/primitives.csv
       - reports/eval/objects.csv
+      - reports/eval/external.csv
       - reports/eval/figures
     metrics:
       - reports/eval/metrics.json:
@@ -176,6 +179,7 @@ stages:
       - reports/eval/metrics.json
       - reports/eval/primitives.csv
       - reports/eval/objects.csv
+      - reports/eval/external.csv
       - reports/eval/figures
       - reports/grasp/metrics.json
       - reports/grasp/summary.csv

@@ -77,7 +77,8 @@ def _table(rows: list[dict[str, Any]], table: str, thesis: dict[str, Any], compa
             cells.append(_iou(r, m))
             if m in compare:
                 cells.append(_theirs(thesis, table, m, cls))
-        cells.append(" / ".join(f"{r[f'{m}_fit_loss_cm2']:.4f}" for m in methods))
+        cells.append(" / ".join("—" if r[f"{m}_fit_loss_cm2"] != r[f"{m}_fit_loss_cm2"] else f"{r[f'{m}_fit_loss_cm2']:.4f}"
+                                for m in methods))
         lines.append("| " + " | ".join(cells) + " |")
     return "\n".join(lines)
 
@@ -157,6 +158,24 @@ primitives, candidate and chosen grasps, joint states, object pose, events, outc
 """
 
 
+def _external_section(rows: list[dict[str, Any]], ev: dict[str, Any]) -> str:
+    """The out-of-distribution table, with what it says against the naive completions."""
+    if not rows:
+        return ""
+    overall = rows[-1]
+    ours, hull = overall["dsqnet_vis_iou_mean"], overall["hull_iou_mean"]
+    verdict = ("above" if ours - hull > 0.005 else "below" if ours - hull < -0.005 else "level with")
+    return f"""## Objects no one here made
+
+{overall['count']} samples of {len(rows) - 1} watertight meshes that pybullet ships (`dsq/eval/external.py`), each
+scaled to 8–18 cm, turned to a seeded random orientation and seen in one noisy view of the project's
+camera. The naive completions use the visible points alone.
+
+{_table(rows, 'external', {}, ())}
+
+DSQNet + visibility is {verdict} the visible points' convex hull ({ours:.3f} against {hull:.3f}, {ours - hull:+.3f})."""
+
+
 def _effect(delta: float) -> str:
     return "helps" if delta > 0.005 else "hurts" if delta < -0.005 else "makes no real change"
 
@@ -177,6 +196,7 @@ def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tu
     fit = _json(reports / "train" / "fit_metrics.json")
     ev = _json(reports / "eval" / "metrics.json")
     summaries = {t: _csv(reports / "eval" / f"{t}.csv") for t in ("primitives", "objects")}
+    external = _csv(reports / "eval" / "external.csv") if (reports / "eval" / "external.csv").is_file() else []
     prim, obj = ev["primitives"], ev["objects"]
     p_iou, o_iou = prim["iou_mean"], obj["iou_mean"]
     refine_delta = p_iou["sdsfn_refined"] - p_iou["sdsfn"]
@@ -247,6 +267,8 @@ Mean voxel IoU ± standard deviation over the samples of each class.
 {_table(summaries['objects'], 'objects', thesis, ('dsqnet', 'icp'))}
 
 {_thesis_note(thesis, 'objects', ('dsqnet', 'icp'))}
+
+{_external_section(external, ev)}
 
 ## Timing
 

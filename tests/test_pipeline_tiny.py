@@ -6,6 +6,7 @@ import json
 import sys
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 
 from dsq.config import load_params
@@ -64,7 +65,9 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
     from dsq.shape.primitive import primitives_from_json
 
     params = load_params(tiny_repo / "params.yaml")
-    rows = pq.read_table(tiny_repo / "reports/eval/predictions.parquet").to_pylist()
+    every = pq.read_table(tiny_repo / "reports/eval/predictions.parquet").to_pylist()
+    rows = [r for r in every if r["table"] != "external"]
+    _check_external_rows([r for r in every if r["table"] == "external"], params, tiny_repo)
     methods_of: dict[str, set[str]] = {}
     for r in rows:
         methods_of.setdefault(r["sample_id"], set()).add(r["method"])
@@ -89,6 +92,24 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
         assert (tiny_repo / "reports/eval/figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
+def _check_external_rows(rows: list[dict], params: dict, tiny_repo: Path) -> None:
+    """The out-of-distribution rows: every method on every sample, recomputable from the row."""
+    from dsq.eval.external import EXTERNAL_MESHES, external_mesh
+    from dsq.eval.iou import iou_dsqs_mesh
+    from dsq.eval.tables import TABLE_METHODS, read_csv
+    from dsq.shape.primitive import primitives_from_json
+
+    samples = {r["sample_id"] for r in rows}
+    assert len(samples) == len(EXTERNAL_MESHES) * params["evaluate"]["external"]["views_per_mesh"]
+    assert all({r["method"] for r in rows if r["sample_id"] == s} == set(TABLE_METHODS["external"]) for s in samples)
+    r = next(x for x in rows if x["method"] == "dsqnet_vis")
+    mesh = external_mesh(r["mesh"].removeprefix("pybullet_data/")).apply_transform(np.array(json.loads(r["mesh_pose"])))
+    again = iou_dsqs_mesh(primitives_from_json(r["primitives"]), mesh, params["evaluate"]["iou_resolution"])
+    assert abs(again - r["iou"]) <= 0.02
+    summary = read_csv(tiny_repo / "reports/eval/external.csv")
+    assert summary[-1]["class"] == "all" and summary[-1]["count"] == len(samples)
+
+
 def test_report_matches_the_artifacts(tiny_repo: Path) -> None:
     metrics = json.loads((tiny_repo / "reports/metrics.json").read_text())
     assert {"train_seg", "train_fit", "evaluate"} <= set(metrics)
@@ -96,6 +117,7 @@ def test_report_matches_the_artifacts(tiny_repo: Path) -> None:
     assert metrics["evaluate"] == ev
     report = (tiny_repo / "reports/REPORT.md").read_text()
     assert "Table 4.1" in report and "Table 4.2" in report and ev["hardware"] in report
+    assert "Objects no one here made" in report
     assert f"**{ev['primitives']['iou_mean']['sdsfn']:.3f}**" in report
     assert f"**{ev['objects']['iou_mean']['icp']:.3f}**" in report
     assert "![IoU per class](eval/figures/iou_bars.png)" in report

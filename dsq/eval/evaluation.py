@@ -82,6 +82,7 @@ class Row:
     time_ms: float
     fit_loss_cm2: float
     parts: int
+    mesh_pose: str = ""
 
     def as_dict(self) -> dict[str, Any]:
         out = dict(self.__dict__)
@@ -172,6 +173,52 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
     return rows
 
 
+def _external_job(job: tuple[Any, dict[str, Any], int]) -> list[Row]:
+    """Every method of the external table on one external sample (:mod:`dsq.eval.external`)."""
+    import json
+
+    from dsq.eval.external import visible_box, visible_hull
+    from dsq.eval.iou import iou_meshes
+
+    sample, cfg, seed = job
+    recogniser = _STATE["recogniser"]
+    res = cfg["iou_resolution"]
+    loss_points = resample(sample.points, LOSS_POINTS, rng_for(seed, "evaluate-loss", sample.sample_id), 0.0005)[0]
+    rows: list[Row] = []
+
+    def add(method: str, dsqs: list[DSQ] | None, seconds: float, iou: float | None = None) -> None:
+        if iou is None:
+            iou = iou_dsqs_mesh(dsqs, sample.mesh, res) if dsqs else 0.0
+        loss = fitting_loss_cm2(loss_points.astype(np.float64), dsqs) if dsqs else float("nan")
+        rows.append(Row(sample.sample_id, sample.name, sample.name, sample.view, method, "external",
+                        primitives_to_json(dsqs or []), f"pybullet_data/{sample.name}", float(iou), 1000.0 * seconds,
+                        loss, len(dsqs or []), json.dumps(np.round(sample.pose, 9).tolist())))
+
+    start = time.perf_counter()
+    with torch.no_grad():
+        labels = recogniser.segment(sample.points)
+        parts = recogniser.fit_parts(sample.points, labels)
+    dsqnet_seconds = time.perf_counter() - start
+    add("dsqnet", parts, dsqnet_seconds)
+    start = time.perf_counter()
+    add("dsqnet_vis", refine_union(parts, view_evidence(sample.points, sample.camera), cfg["visibility"]["steps"]),
+        dsqnet_seconds + time.perf_counter() - start)
+    start = time.perf_counter()
+    with torch.no_grad():
+        whole = recogniser.fit_parts(sample.points, np.zeros(len(sample.points), dtype=np.int64))
+    add("sdsfn", whole, time.perf_counter() - start)
+    start = time.perf_counter()
+    pts = resample(sample.points, cfg["optim"]["points"], rng_for(seed, "evaluate-optim", sample.sample_id), 0.0005)[0]
+    fit = fit_by_optimisation([pts.astype(np.float64)], cfg["optim"]["starts"], cfg["optim"]["iterations"],
+                              cfg["optim"]["lr"])[0]
+    add("optim", [fit.dsq], time.perf_counter() - start)
+    for method, naive in (("hull", visible_hull), ("box", visible_box)):
+        start = time.perf_counter()
+        shape = naive(sample.points)
+        add(method, None, time.perf_counter() - start, iou_meshes(shape, sample.mesh, res))
+    return rows
+
+
 def _optim_job(job: tuple[list[EvalSample], dict[str, Any], int, str]) -> list[Row]:
     """The optimisation baseline on a chunk of primitive samples, as one batch."""
     samples, cfg, seed, root = job
@@ -199,19 +246,20 @@ def _jobs(samples: list[EvalSample], cfg: dict[str, Any], seed: int, root: Path)
 
 def _run(job: tuple[str, Any]) -> list[Row]:
     kind, payload = job
-    return _optim_job(payload) if kind == "optim" else _sample_job(payload)
+    return {"optim": _optim_job, "external": _external_job, "sample": _sample_job}[kind](payload)
 
 
 def run_methods(samples: list[EvalSample], params: dict[str, Any], models_dir: Path, root: Path,
-                device: str = "cpu", progress: bool = False) -> list[Row]:
-    """Every method on every sample; rows in sample order, then :data:`METHODS` order."""
+                device: str = "cpu", progress: bool = False, external: list[Any] = ()) -> list[Row]:
+    """Every method on every sample (and the external table's on every ``external`` sample);
+    rows in sample order, then method order."""
     validate(params, FIELDS)
     cfg, seed = params["evaluate"], params["seed"]
-    jobs = _jobs(samples, cfg, seed, root)
+    jobs = _jobs(samples, cfg, seed, root) + [("external", (s, cfg, seed)) for s in external]
     results = run_in_workers(_run, jobs, cfg["workers"], _init_worker, (str(models_dir), device), progress,
                              "evaluate")
-    order = {s.sample_id: i for i, s in enumerate(samples)}
-    method_order = {m: i for i, m in enumerate(METHODS)}
+    order = {s.sample_id: i for i, s in enumerate([*samples, *external])}
+    method_order = {m: i for i, m in enumerate([*METHODS, "hull", "box"])}
     rows = [r for batch in results for r in batch]
     return sorted(rows, key=lambda r: (order[r.sample_id], method_order[r.method]))
 
@@ -235,7 +283,11 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
     started = time.perf_counter()
     samples = test_samples(objects_dir, views_dir, params["seed"], cfg["views_per_object"])
-    rows = [r.as_dict() for r in run_methods(samples, params, models_dir, root, "cpu", progress)]
+    from dsq.eval.external import external_samples
+    from dsq.render.settings import RenderSettings
+
+    external = external_samples(params["seed"], cfg["external"]["views_per_mesh"], RenderSettings.from_params(params))
+    rows = [r.as_dict() for r in run_methods(samples, params, models_dir, root, "cpu", progress, external)]
     methods_seconds = time.perf_counter() - started
 
     classes = list(params["synth"]["classes"])
@@ -245,7 +297,8 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
     }
     out_dir.mkdir(parents=True, exist_ok=True)
     tables.write_predictions(rows, out_dir / "predictions.parquet")
-    for name, summary in summaries.items():
+    external_summary = tables.summarise(rows, "external", sorted({s.name for s in external}))
+    for name, summary in {**summaries, "external": external_summary}.items():
         if summary:
             tables.write_csv(summary, out_dir / f"{name}.csv")
     with atomic_dir(out_dir / "figures", "evaluate") as tmp:
@@ -253,7 +306,8 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
         for name in summaries:
             figures.gallery(samples, rows, name, tmp / f"gallery_{name}.png", cfg["gallery_per_class"])
     metrics = {
-        **tables.headline(summaries),
+        **tables.headline({**summaries, "external": external_summary}),
+        "external_samples": len(external),
         "methods_seconds": methods_seconds,
         "samples": len(samples),
         "test_objects": len({s.object_id for s in samples}),

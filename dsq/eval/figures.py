@@ -18,7 +18,8 @@ from dsq.shape.surface import sample_surface
 #: Display names of the methods.
 LABELS = {"sdsfn": "SDSFN", "optim": "optimisation", "sdsfn_refined": "SDSFN + refinement",
           "sdsfn_vis": "SDSFN + visibility", "optim_vis": "optimisation + visibility",
-          "dsqnet": "DSQNet (seg. + SDSFN)", "icp": "multi-start ICP", "dsqnet_vis": "DSQNet + visibility"}
+          "dsqnet": "DSQNet (seg. + SDSFN)", "icp": "multi-start ICP", "dsqnet_vis": "DSQNet + visibility",
+          "hull": "visible points' convex hull", "box": "visible points' oriented box"}
 TITLES = {"primitives": "Table 4.1 — single primitives", "objects": "Table 4.2 — all twelve classes"}
 
 

@@ -202,6 +202,13 @@ def iou_dsqs_mesh(dsqs: Sequence[DSQ], mesh: MeshLike, resolution: int = 64) -> 
     return voxel_iou(occ_dsq, occ_mesh)
 
 
+def iou_meshes(a: MeshLike, b: MeshLike, resolution: int = 64) -> float:
+    """Voxel IoU of two watertight meshes (same frame) on the module's grid over both bounds."""
+    lo, hi = _union_box([mesh_bounds(a), mesh_bounds(b)])
+    centres, _, _ = voxel_grid(lo, hi, resolution)
+    return voxel_iou(mesh_occupancy(a, centres), mesh_occupancy(b, centres))
+
+
 def iou_dsqs(a: Sequence[DSQ], b: Sequence[DSQ], resolution: int = 64) -> float:
     """Voxel IoU of two unions of posed DSQs (same frame); 0 if one is empty."""
     if len(a) == 0 and len(b) == 0:

@@ -1,5 +1,6 @@
 """The evaluation's tables: ``predictions.parquet`` (one row per sample and method) and its
-summaries ``primitives.csv`` (Table 4.1) and ``objects.csv`` (Table 4.2).
+summaries ``primitives.csv`` (Table 4.1), ``objects.csv`` (Table 4.2) and ``external.csv``
+(objects no one in the project made, :mod:`dsq.eval.external`; one row per mesh).
 
 Each summary has one row per class and a final ``all`` row (over every sample of the table),
 with, per method, the IoU mean, its (population) standard deviation, the mean fitting loss
@@ -35,11 +36,15 @@ PREDICTION_SCHEMA = pa.schema([
     ("time_ms", pa.float64()),
     ("fit_loss_cm2", pa.float64()),
     ("parts", pa.int16()),
+    # External objects: the 4×4 similarity (JSON) from the shipped mesh file into the sample
+    # frame, so the ground truth can be rebuilt; empty for the project's own objects.
+    ("mesh_pose", pa.string()),
 ])
 
 TABLE_METHODS: dict[str, tuple[str, ...]] = {
     "primitives": ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis"),
     "objects": ("dsqnet", "icp", "dsqnet_vis"),
+    "external": ("dsqnet", "dsqnet_vis", "sdsfn", "optim", "hull", "box"),
 }
 
 
@@ -128,6 +133,9 @@ def headline(summaries: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
         out["primitives"]["sdsfn_minus_optim"] = iou["sdsfn"] - iou["optim"]
         out["primitives"]["sdsfn_vis_minus_sdsfn"] = iou["sdsfn_vis"] - iou["sdsfn"]
         out["primitives"]["optim_vis_minus_optim"] = iou["optim_vis"] - iou["optim"]
+    if "external" in out:
+        iou = out["external"]["iou_mean"]
+        out["external"]["dsqnet_vis_minus_hull"] = iou["dsqnet_vis"] - iou["hull"]
     if "objects" in out:
         iou = out["objects"]["iou_mean"]
         out["objects"]["dsqnet_minus_icp"] = iou["dsqnet"] - iou["icp"]
