@@ -31,7 +31,8 @@ class OutputError(ValueError):
     """An output path dsq will not write to (a user's folder, a file, the working folder)."""
 
 
-def _umask() -> int:
+def current_umask() -> int:
+    """The process's umask (read by setting and restoring it)."""
     mask = os.umask(0)
     os.umask(mask)
     return mask
@@ -48,7 +49,7 @@ def atomic_file(final: str | Path) -> Iterator[Path]:
     fd, tmp_name = tempfile.mkstemp(prefix=f".{final.name}.", suffix=".tmp", dir=final.parent)
     os.close(fd)
     tmp = Path(tmp_name)
-    os.chmod(tmp, 0o666 & ~_umask())  # mkstemp makes files private; outputs get the usual mode
+    os.chmod(tmp, 0o666 & ~current_umask())  # mkstemp makes files private; outputs get the usual mode
     try:
         yield tmp
         os.replace(tmp, final)
@@ -199,7 +200,7 @@ def atomic_dir(final: str | Path, writer: str = "dsq") -> Iterator[Path]:
     remove_stale_temps(final)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".tmp", dir=final.parent))
     try:
-        os.chmod(tmp, 0o777 & ~_umask())  # mkdtemp makes folders private; outputs get the usual mode
+        os.chmod(tmp, 0o777 & ~current_umask())  # mkdtemp makes folders private; outputs get the usual mode
         _write_marker(tmp, writer, owner=True)
         yield tmp
         check_output_dir(final, writer)  # the folder may have changed during the run

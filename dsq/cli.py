@@ -60,13 +60,22 @@ def _parser() -> argparse.ArgumentParser:
     return parser
 
 
-def parse_normal(text: str) -> np.ndarray:
-    """``"x,y,z"`` → unit vector (3,); ``ValueError`` naming the problem otherwise."""
+def _three_numbers(text: str, option: str, alternative: str = "") -> np.ndarray:
+    """``"x,y,z"`` → (3,) finite float64; ``ValueError`` naming ``option`` otherwise
+    (``alternative``: what else the option accepts, for the message)."""
     try:
         values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
     except ValueError:
-        raise ValueError(f"--table-normal must be three numbers x,y,z, got {text!r}") from None
-    if values.shape != (3,) or not np.all(np.isfinite(values)) or np.linalg.norm(values) < 1e-9:
+        raise ValueError(f"{option} must be three numbers x,y,z{alternative}, got {text!r}") from None
+    if values.shape != (3,) or not np.all(np.isfinite(values)):
+        raise ValueError(f"{option} must be three finite numbers x,y,z{alternative}, got {text!r}")
+    return values
+
+
+def parse_normal(text: str) -> np.ndarray:
+    """``"x,y,z"`` → unit vector (3,); ``ValueError`` naming the problem otherwise."""
+    values = _three_numbers(text, "--table-normal")
+    if np.linalg.norm(values) < 1e-9:
         raise ValueError(f"--table-normal must be three finite numbers x,y,z, not all zero, got {text!r}")
     return values / np.linalg.norm(values)
 
@@ -79,13 +88,7 @@ def parse_viewpoint(text: str | None, cloud: Path) -> np.ndarray | None:
         return np.zeros(3) if from_file is None else from_file
     if text.strip().lower() == "none":
         return None
-    try:
-        values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
-    except ValueError:
-        raise ValueError(f"--viewpoint must be three numbers x,y,z or 'none', got {text!r}") from None
-    if values.shape != (3,) or not np.all(np.isfinite(values)):
-        raise ValueError(f"--viewpoint must be three finite numbers x,y,z or 'none', got {text!r}")
-    return values
+    return _three_numbers(text, "--viewpoint", " or 'none'")
 
 
 #: Where ``dvc repro`` writes the trained models, relative to the working folder.

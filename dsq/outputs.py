@@ -13,6 +13,8 @@ from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Callable
 
+from dsq.atomic import current_umask
+
 #: A function that writes one output's content to the (temporary) path it is given.
 Writer = Callable[[Path], None]
 
@@ -84,8 +86,7 @@ class OutputSet:
         if missing:
             raise KeyError(f"no content for {missing}")
         temporary: dict[str, Path] = {}
-        umask = os.umask(0)
-        os.umask(umask)
+        umask = current_umask()
         try:
             for option, path in self.targets.items():
                 try:

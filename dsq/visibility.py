@@ -55,8 +55,8 @@ __all__ = [
 #: of the render's axial depth noise at 0.6 m (1.3 mm, docs/rendering.md), so that noise alone
 #: does not put a free-space sample inside the true shape.
 FREE_MARGIN = 0.004
-#: Image positions farther than this many pixel spacings (the median distance between
-#: neighbouring observed points in the image) from every observed pixel count as background.
+#: How far, in pixel spacings (the median distance between neighbouring observed points in the
+#: image), a projected surface point may fall from the nearest observed pixel.
 SILHOUETTE_TOLERANCE = 2.5
 #: Signed distance of points that are past a taper's tip (outside by construction).
 _OUTSIDE = 1.0
@@ -222,19 +222,14 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
     return {"surface": surface, "free": free, "silhouette": silhouette}
 
 
+@torch.enable_grad()  # callers may run inference under no_grad
 def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeights, steps: int, lr: float,
              bending: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     """Adam on raw outputs (R, K, 17); returns params (R, K, 8), poses (R, K, 4, 4) and the
     final weighted loss (R,)."""
     runs, parts = raw0.shape[:2]
     scale = torch.full((runs * parts,), evidence.scale, dtype=raw0.dtype)
-    with torch.enable_grad():  # callers may run inference under no_grad
-        return _adam(raw0, evidence, weights, steps, lr, bending, runs, parts, scale)
 
-
-def _adam(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeights, steps: int, lr: float,
-          bending: bool, runs: int, parts: int, scale: torch.Tensor
-          ) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
     def loss_of(r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
         params, pose = decode(r.reshape(-1, 17), scale, bending)
         params, pose = params.reshape(runs, parts, 8), pose.reshape(runs, parts, 4, 4)
