@@ -116,6 +116,7 @@ stages:
       - dsq/nets
       - dsq/recognition.py
       - dsq/visibility.py
+      - dsq/hypotheses.py
       - dsq/viewpoint.py
       - dsq/hardware.py
       - references/thesis.yaml
@@ -147,6 +148,7 @@ stages:
       - dsq/nets
       - dsq/recognition.py
       - dsq/visibility.py
+      - dsq/hypotheses.py
       - dsq/viewpoint.py
       - dsq/render
       - dsq/eval/optimisation.py

@@ -1,12 +1,14 @@
-"""Ablation of the visibility-consistent refinement: IoU with each term switched off.
+"""Ablation of the visibility-consistent refinement: IoU with each term, and the bent-tube
+hypotheses, switched off.
 
     python -m benchmarks.visibility [--split val] [--per-class 4] [--steps 20]
 
 On ``--per-class`` objects of every primitive class of ``--split`` (``val`` for tuning; ``test``
 for the figures in docs/recognition.md), one seeded view each: SDSFN on the whole cloud, then
-:func:`dsq.visibility.refine_union` from the view's camera with all four terms, and with each of
-free space, silhouette and prior switched off, and with the surface term alone. Prints the mean
-voxel IoU (64³) per variant and class, the median refinement time, and the hardware.
+:func:`dsq.hypotheses.refine_with_hypotheses` from the view's camera with all four terms and the
+tube hypotheses, then without the tubes, and with each of free space, silhouette and prior
+switched off, and with the surface term alone. Prints the mean voxel IoU (64³) per variant and
+class, the median time of the full variant, and the hardware.
 """
 
 from __future__ import annotations
@@ -23,19 +25,21 @@ import torch
 from benchmarks.data_pipeline import hardware
 from dsq.eval.iou import iou_dsqs_mesh
 from dsq.eval.samples import test_samples
+from dsq.hypotheses import refine_with_hypotheses
 from dsq.objects.primitives import FAMILIES
 from dsq.recognition import Recogniser
-from dsq.visibility import FREE_MARGIN, VisibilityWeights, refine_union, view_evidence
+from dsq.visibility import VisibilityWeights
 
 
-def variants(full: VisibilityWeights) -> dict[str, VisibilityWeights]:
-    """The full weighting and each ablation of it."""
+def variants(full: VisibilityWeights) -> dict[str, tuple[VisibilityWeights, bool]]:
+    """The full weighting with tube hypotheses, and each ablation: (weights, tubes)."""
     return {
-        "all four terms": full,
-        "no free space": replace(full, free=0.0),
-        "no silhouette": replace(full, silhouette=0.0),
-        "no prior": replace(full, prior=0.0),
-        "surface only": replace(full, free=0.0, silhouette=0.0),
+        "all four terms + tubes": (full, True),
+        "all four terms, no tubes": (full, False),
+        "no free space": (replace(full, free=0.0), True),
+        "no silhouette": (replace(full, silhouette=0.0), True),
+        "no prior": (replace(full, prior=0.0), True),
+        "surface only": (replace(full, free=0.0, silhouette=0.0), True),
     }
 
 
@@ -53,7 +57,6 @@ def main() -> None:
     parser.add_argument("--silhouette", type=float, default=defaults.silhouette)
     parser.add_argument("--prior", type=float, default=defaults.prior)
     parser.add_argument("--surface", type=float, default=defaults.surface)
-    parser.add_argument("--margin", type=float, default=FREE_MARGIN, help="free-space margin (m)")
     args = parser.parse_args()
     VARIANTS = variants(VisibilityWeights(args.surface, args.free, args.silhouette, args.prior))
 
@@ -67,18 +70,20 @@ def main() -> None:
         with torch.no_grad():
             whole = recogniser.fit_parts(sample.points, np.zeros(len(sample.points), dtype=np.int64))
         ious["SDSFN"].setdefault(sample.cls, []).append(iou_dsqs_mesh(whole, sample.mesh, 64))
-        evidence = view_evidence(sample.points, sample.camera, margin=args.margin)
-        for name, weights in VARIANTS.items():
+        labels = np.zeros(len(sample.points), dtype=np.int64)
+        for name, (weights, tubes) in VARIANTS.items():
             began = time.perf_counter()
-            refined = refine_union(whole, evidence, args.steps, args.lr, weights)
-            seconds.append(time.perf_counter() - began)
+            refined = refine_with_hypotheses(sample.points, labels, whole, sample.camera, args.steps, args.lr,
+                                             weights, tubes)
+            if name == "all four terms + tubes":
+                seconds.append(time.perf_counter() - began)
             ious[name].setdefault(sample.cls, []).append(iou_dsqs_mesh(refined, sample.mesh, 64))
     table = {name: {**{c: round(float(np.mean(v)), 3) for c, v in per.items()},
                     "mean": round(float(np.mean([x for v in per.values() for x in v])), 3)}
              for name, per in ious.items()}
     print(json.dumps({"split": args.split, "samples": len(chosen), "steps": args.steps, "lr": args.lr,
                       "surface": args.surface, "free": args.free, "silhouette": args.silhouette,
-                      "prior": args.prior, "margin": args.margin,
+                      "prior": args.prior,
                       "iou": table, "refine_ms_median": round(1000 * float(np.median(seconds)), 1),
                       "hardware": hardware()}, indent=2))
 

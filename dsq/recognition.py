@@ -6,8 +6,9 @@ into the part of their nearest well-seen neighbours; every DSQ carries a fitting
 mean radial distance (m) of its observed points.
 
 Given the viewpoint the cloud was seen from, the union is then refined by
-:func:`dsq.visibility.refine_union`: the observed points on the surface, and the space in front
-of them and around the silhouette left empty (``refine_steps`` Adam steps; 0 switches it off).
+:func:`dsq.hypotheses.refine_with_hypotheses`: the observed points on the surface, and the space
+in front of them and around the silhouette left empty (``refine_steps`` Adam steps; 0 switches
+it off), with a bent-tube alternative tried for every part whose points cover an arc.
 """
 
 from __future__ import annotations
@@ -46,6 +47,8 @@ class Recogniser:
     min_part_points: int = 30
     #: Adam steps of the visibility-consistent refinement when a viewpoint is given (0: none).
     refine_steps: int = 20
+    #: Try a bent-tube hypothesis for parts whose points cover an arc (:mod:`dsq.hypotheses`).
+    tube_hypotheses: bool = True
 
     @classmethod
     def load(cls, models_dir: str | Path = "data/models", device: str = "auto") -> "Recogniser":
@@ -113,9 +116,10 @@ class Recogniser:
     def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray) -> list[DSQ]:
         """``dsqs`` (one per label of ``labels`` (n,), sorted) refined against the view of
         ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points."""
-        from dsq.visibility import refine_union, view_evidence
+        from dsq.hypotheses import refine_with_hypotheses
 
-        refined = refine_union(dsqs, view_evidence(points, viewpoint), self.refine_steps)
+        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint, self.refine_steps,
+                                         tubes=self.tube_hypotheses)
         for part, dsq in zip(np.unique(labels), refined):
             dsq.score = part_score(points[labels == part], dsq)
         return refined

@@ -16,7 +16,8 @@ second kind. Four terms, each scale-free (distances divided by the cloud's RMS r
   taken in the image and scaled by depth to metres;
 - **prior**: squared distance, in the network's normalised output space, to the start.
 
-:func:`refine_union` descends on all four with Adam, all parts of a union at once;
+:func:`refine_union` descends on all four with Adam, all parts of a union at once
+(:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.hypotheses`);
 :func:`fit_with_visibility` is the optimisation baseline (several starts, one batch) with the
 visibility terms added. Everything is deterministic: the samples are drawn by a generator
 seeded with 0, and the descent has no randomness.
@@ -47,6 +48,7 @@ __all__ = [
     "surface_grid",
     "silhouette_gap",
     "visibility_terms",
+    "refine_runs",
     "refine_union",
     "fit_with_visibility",
 ]
@@ -224,20 +226,20 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
 
 @torch.enable_grad()  # callers may run inference under no_grad
 def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeights, steps: int, lr: float,
-             bending: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
-    """Adam on raw outputs (R, K, 17); returns params (R, K, 8), poses (R, K, 4, 4) and the
-    final weighted loss (R,)."""
+             bending: bool) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
+    """Adam on raw outputs (R, K, 17); returns params (R, K, 8), poses (R, K, 4, 4), the final
+    weighted loss (R,) and its data part (R,), the loss without the prior."""
     runs, parts = raw0.shape[:2]
     scale = torch.full((runs * parts,), evidence.scale, dtype=raw0.dtype)
 
-    def loss_of(r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor]:
+    def loss_of(r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         params, pose = decode(r.reshape(-1, 17), scale, bending)
         params, pose = params.reshape(runs, parts, 8), pose.reshape(runs, parts, 4, 4)
         terms = visibility_terms(params, pose, evidence)
         prior = (r - raw0).pow(2).mean(dim=(1, 2))
-        total = (weights.surface * terms["surface"] + weights.free * terms["free"]
-                 + weights.silhouette * terms["silhouette"] + weights.prior * prior)
-        return total, params, pose
+        data = (weights.surface * terms["surface"] + weights.free * terms["free"]
+                + weights.silhouette * terms["silhouette"])
+        return data + weights.prior * prior, data, params, pose
 
     # Adam (Kingma & Ba 2015, torch's defaults) written out on the one tensor: constructing
     # torch.optim.Adam imports torch._dynamo, a second of start-up for every command-line call.
@@ -246,7 +248,7 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
     first, second = torch.zeros_like(raw), torch.zeros_like(raw)
     for step in range(1, steps + 1):
         raw.requires_grad_(True)
-        total, _, _ = loss_of(raw)
+        total, _, _, _ = loss_of(raw)
         (grad,) = torch.autograd.grad(total.sum(), raw)  # runs are independent: the sum optimises each one
         with torch.no_grad():
             first.mul_(beta1).add_(grad, alpha=1 - beta1)
@@ -254,8 +256,8 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
             denominator = (second / (1 - beta2**step)).sqrt() + eps
             raw = (raw - lr * (first / (1 - beta1**step)) / denominator).detach()
     with torch.no_grad():
-        total, params, pose = loss_of(raw)
-    return params, pose, total
+        total, data, params, pose = loss_of(raw)
+    return params, pose, total, data
 
 
 def _to_input(params: torch.Tensor, pose: torch.Tensor, frame: np.ndarray, labels: Sequence[str | None],
@@ -265,18 +267,35 @@ def _to_input(params: torch.Tensor, pose: torch.Tensor, frame: np.ndarray, label
             for i in range(len(labels))]
 
 
+def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: int = 20, lr: float = 0.01,
+                weights: VisibilityWeights = VisibilityWeights()) -> tuple[list[list[DSQ]], np.ndarray]:
+    """Refine R alternative unions of the same K parts (in the input frame of the cloud behind
+    ``evidence``) in one batch, each anchored by the prior to its own start. Returns the refined
+    unions and their final data terms (R,): the weighted surface, free-space and silhouette
+    terms without the prior, comparable across runs."""
+    if not unions or not unions[0]:
+        return [[] for _ in unions], np.zeros(len(unions))
+    parts = len(unions[0])
+    if any(len(u) != parts for u in unions):
+        raise ValueError("refine_runs: every union needs the same number of parts")
+    flat = [d for union in unions for d in union]
+    params0 = torch.from_numpy(np.stack([np.asarray(d.params, dtype=np.float64) for d in flat]))
+    poses0 = torch.from_numpy(np.stack([evidence.frame @ d.pose for d in flat]))
+    scale = torch.full((len(flat),), evidence.scale, dtype=torch.float64)
+    raw0 = encode(params0, poses0, scale).reshape(len(unions), parts, -1).float()
+    params, pose, _, data = _descend(raw0, evidence, weights, steps, lr, bending=True)
+    refined = [_to_input(params[r], pose[r], evidence.frame, [d.label for d in union], [d.score for d in union])
+               for r, union in enumerate(unions)]
+    return refined, data.double().numpy()
+
+
 def refine_union(dsqs: Sequence[DSQ], evidence: ViewEvidence, steps: int = 20, lr: float = 0.01,
                  weights: VisibilityWeights = VisibilityWeights()) -> list[DSQ]:
     """``dsqs`` (in the input frame of the cloud behind ``evidence``) after ``steps`` Adam steps
     on the four visibility-consistent terms, all parts together; labels and scores are kept."""
     if not dsqs:
         return []
-    params0 = torch.from_numpy(np.stack([np.asarray(d.params, dtype=np.float64) for d in dsqs]))
-    poses0 = torch.from_numpy(np.stack([evidence.frame @ d.pose for d in dsqs]))
-    scale = torch.full((len(dsqs),), evidence.scale, dtype=torch.float64)
-    raw0 = encode(params0, poses0, scale)[None].float()
-    params, pose, _ = _descend(raw0, evidence, weights, steps, lr, bending=True)
-    return _to_input(params[0], pose[0], evidence.frame, [d.label for d in dsqs], [d.score for d in dsqs])
+    return refine_runs([dsqs], evidence, steps, lr, weights)[0][0]
 
 
 def fit_with_visibility(evidence: ViewEvidence, starts: int = 6, iterations: int = 250, lr: float = 0.02,
@@ -290,6 +309,6 @@ def fit_with_visibility(evidence: ViewEvidence, starts: int = 6, iterations: int
     params0, poses0 = start_guesses(evidence.observed.double().numpy(), starts)
     scale = torch.full((starts,), evidence.scale, dtype=torch.float64)
     raw0 = encode(torch.from_numpy(params0), torch.from_numpy(poses0), scale)[:, None].float()
-    params, pose, loss = _descend(raw0, evidence, weights, iterations, lr, bending=True)
+    params, pose, loss, _ = _descend(raw0, evidence, weights, iterations, lr, bending=True)
     best = int(loss.argmin())
     return _to_input(params[best], pose[best], evidence.frame, [label], [None])[0]

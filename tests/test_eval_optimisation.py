@@ -8,7 +8,7 @@ import torch
 
 from dsq.eval.iou import iou_dsqs
 from dsq.eval.optimisation import MAX_STARTS, fit_by_optimisation, fitting_loss_cm2, refine, start_guesses
-from dsq.nets.sdsfn import KAPPA_FLOOR, decode, encode
+from dsq.nets.sdsfn import A_MIN, KAPPA_FLOOR, decode, encode
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface
 
@@ -24,17 +24,20 @@ def test_encode_inverts_decode() -> None:
 
 
 def test_encode_handles_bounds_and_unbent_shapes() -> None:
-    # A box (e = 0.1, on the bound) and a cone (k = −1, on the bound), both unbent.
+    # A box (e = 0.1, on the bound), a cone (k = −1, on the bound), both unbent, and a thin
+    # tube at the smallest size (a = A_MIN), bent.
     params = torch.tensor([[0.03, 0.02, 0.05, 0.1, 0.1, 0.0, 0.0, 0.0],
-                           [0.02, 0.02, 0.06, 0.1, 1.0, -1.0, 0.0, 0.0]], dtype=torch.float64)
-    pose = torch.eye(4, dtype=torch.float64).expand(2, 4, 4).clone()
-    scale = torch.full((2,), 0.04, dtype=torch.float64)
+                           [0.02, 0.02, 0.06, 0.1, 1.0, -1.0, 0.0, 0.0],
+                           [A_MIN, A_MIN, 0.04, 0.2, 1.0, 0.0, 10.0, 0.0]], dtype=torch.float64)
+    pose = torch.eye(4, dtype=torch.float64).expand(3, 4, 4).clone()
+    scale = torch.full((3,), 0.04, dtype=torch.float64)
     raw = encode(params, pose, scale)
     assert torch.isfinite(raw).all()
     back, _ = decode(raw, scale)
     assert torch.allclose(back[:, :6], params[:, :6], atol=3e-4)
-    assert (back[:, 6] < 0.02 * 1.0 / 0.02).all()  # b is tiny but non-zero …
-    assert torch.allclose(raw[:, 6:8].norm(dim=-1), torch.full((2,), KAPPA_FLOOR, dtype=torch.float64))  # … so it has a gradient
+    assert (back[:2, 6] < 0.02 * 1.0 / 0.02).all()  # b is tiny but non-zero …
+    assert torch.allclose(raw[:2, 6:8].norm(dim=-1), torch.full((2,), KAPPA_FLOOR, dtype=torch.float64))  # … so it has a gradient
+    assert torch.allclose(back[2, 6], params[2, 6], rtol=1e-3)
 
 
 def test_start_guesses_are_valid_and_distinct() -> None:

@@ -9,10 +9,12 @@ method          table    what it does with the partial cloud of one view
 sdsfn           4.1      the whole cloud as one primitive → SDSFN (no segmentation)
 optim           4.1      the whole cloud → gradient-descent fit of the visible points
 sdsfn_refined   4.1      SDSFN's estimate → a few robust gradient steps on the visible points
-sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.visibility)
+sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.visibility),
+                         with a bent-tube alternative where the points cover an arc
+                         (dsq.hypotheses)
 optim_vis       4.1      gradient-descent fit with the free-space and silhouette terms added
 dsqnet          4.2      segmentation network → SDSFN per part (the recognition pipeline)
-dsqnet_vis      4.2      DSQNet's union → visibility-consistent refinement, all parts at once
+dsqnet_vis      4.2      DSQNet's union → the same refinement and alternatives, all parts at once
 icp             4.2      the same segmentation → multi-start ICP per part against a library
 ==============  =======  ==================================================================
 
@@ -43,10 +45,11 @@ from dsq.eval.icp import icp_fit
 from dsq.eval.iou import iou_dsqs_mesh
 from dsq.eval.optimisation import fit_by_optimisation, fitting_loss_cm2, refine
 from dsq.eval.samples import EvalSample
+from dsq.hypotheses import refine_with_hypotheses
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_to_json
-from dsq.visibility import fit_with_visibility, refine_union, view_evidence
+from dsq.visibility import fit_with_visibility, view_evidence
 from dsq.workers import run_in_workers
 
 #: Method → the thesis table it belongs to.
@@ -137,13 +140,13 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
         rows.append(_row(sample, "sdsfn_refined", [refined], seconds + rows[0].time_ms / 1000.0, cfg, root_path,
                          loss_points))
         start = time.perf_counter()
-        evidence = view_evidence(sample.points, sample.camera)
-        visible = refine_union(whole, evidence, cfg["visibility"]["steps"])
+        whole_labels = np.zeros(len(sample.points), dtype=np.int64)
+        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, cfg["visibility"]["steps"])
         seconds = time.perf_counter() - start
         rows.append(_row(sample, "sdsfn_vis", visible, seconds + rows[0].time_ms / 1000.0, cfg, root_path,
                          loss_points))
         start = time.perf_counter()
-        fitted = fit_with_visibility(evidence, cfg["optim"]["starts"], cfg["visibility"]["optim_iterations"],
+        fitted = fit_with_visibility(view_evidence(sample.points, sample.camera), cfg["optim"]["starts"], cfg["visibility"]["optim_iterations"],
                                      cfg["optim"]["lr"])
         rows.append(_row(sample, "optim_vis", [fitted], time.perf_counter() - start, cfg, root_path, loss_points))
     with torch.no_grad():
@@ -155,7 +158,7 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
         dsqnet_seconds = seg_seconds + time.perf_counter() - start
         rows.append(_row(sample, "dsqnet", parts, dsqnet_seconds, cfg, root_path, loss_points))
     start = time.perf_counter()
-    refined_parts = refine_union(parts, view_evidence(sample.points, sample.camera), cfg["visibility"]["steps"])
+    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"])
     rows.append(_row(sample, "dsqnet_vis", refined_parts, dsqnet_seconds + time.perf_counter() - start, cfg,
                      root_path, loss_points))
     start = time.perf_counter()
@@ -201,7 +204,7 @@ def _external_job(job: tuple[Any, dict[str, Any], int]) -> list[Row]:
     dsqnet_seconds = time.perf_counter() - start
     add("dsqnet", parts, dsqnet_seconds)
     start = time.perf_counter()
-    add("dsqnet_vis", refine_union(parts, view_evidence(sample.points, sample.camera), cfg["visibility"]["steps"]),
+    add("dsqnet_vis", refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"]),
         dsqnet_seconds + time.perf_counter() - start)
     start = time.perf_counter()
     with torch.no_grad():

@@ -108,6 +108,11 @@ _ENCODE_MARGIN = 1e-4
 KAPPA_FLOOR = 1e-2
 
 
+#: The smallest size (m) that :func:`decode` produces from a positive pre-clamp value, plus a
+#: margin: soft_clamp(A_MIN / 10).
+_A_REACHABLE = float(soft_clamp(torch.tensor(A_MIN / 10, dtype=torch.float64), A_MIN, A_MAX))
+
+
 def _inverse_soft_clamp(y: torch.Tensor, lo: float, sharpness: float = _SHARPNESS) -> torch.Tensor:
     """Inverse of :func:`soft_clamp` away from its upper bound: lo + softplus⁻¹(y − lo)."""
     v = (y - lo).clamp_min(1e-9) * sharpness
@@ -120,7 +125,9 @@ def encode(params: torch.Tensor, pose: torch.Tensor, scale: torch.Tensor, bendin
     inside the §2 ranges. Parameters on a bound come back within about 2e-4 of it, and an
     unbent shape gets a curvature vector of length :data:`KAPPA_FLOOR` (b ≈ 0.01·b_max)
     pointing along alpha, so optimisation can start from any DSQ."""
-    a = params[:, 0:3]
+    # decode cannot reach a < soft_clamp(0) (≈ A_MIN + 0.16 mm): the inverse there would be
+    # the log of a non-positive number, so sizes at or near the lower bound are lifted to it.
+    a = params[:, 0:3].clamp_min(_A_REACHABLE)
     raw_a = torch.log(_inverse_soft_clamp(a, A_MIN) / scale[:, None])
     unit_e = ((params[:, 3:5] - E_MIN) / (E_MAX - E_MIN)).clamp(_ENCODE_MARGIN, 1 - _ENCODE_MARGIN)
     k = params[:, 5].clamp(-1 + _ENCODE_MARGIN, 1 - _ENCODE_MARGIN)
