@@ -12,7 +12,7 @@ from dsq.atomic import atomic_file, write_json
 from dsq.config import validate
 from dsq.eval.figures import LABELS, TITLES
 from dsq.eval.tables import TABLE_METHODS, read_csv
-from dsq.eval.thesis import load_thesis, thesis_value
+from dsq.eval.thesis import load_thesis, thesis_mean, thesis_value
 
 
 class ReportInputError(ValueError):
@@ -103,7 +103,11 @@ def _grasp_section(grasp: dict[str, Any], per_object: list[dict[str, Any]], fail
     methods = list(dict.fromkeys(r["method"] for r in per_object))  # the params' order
     by_key = {(r["object"], r["method"]): r for r in per_object}
     objects = list(dict.fromkeys(r["object"] for r in per_object))
+    robot = thesis.get("grasp") or {}
+    real_counts = robot.get("per_object", {})
     head = ["object", "stand-in"] + [GRASP_LABELS.get(m, m) for m in methods]
+    if real_counts:
+        head.append("thesis, real robot")
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for obj in objects:
         info = grasp["objects"].get(obj, {})
@@ -114,8 +118,10 @@ def _grasp_section(grasp: dict[str, Any], per_object: list[dict[str, Any]], fail
             r = by_key.get((obj, m))
             cells.append("—" if r is None else
                          f"{int(r['successes'])}/{int(r['trials'])} ({r['wilson_low']:.2f}–{r['wilson_high']:.2f})")
+        if real_counts:
+            cells.append(f"{robot['successes']}/{robot['trials']}" if obj == "all" else
+                         f"{real_counts[obj]}/{robot['trials_per_object']}" if obj in real_counts else "—")
         lines.append("| " + " | ".join(cells) + " |")
-    robot = thesis.get("grasp")
     real = (f"The thesis's real-robot result with the same method: **{robot['successes']}/{robot['trials']}** "
             f"({robot['successes'] / robot['trials']:.1%}) on the real objects.") if robot else ""
     stages = [k for k in failures[0] if k not in ("method", "trials")] if failures else []
@@ -176,6 +182,72 @@ camera. The naive completions use the visible points alone.
 DSQNet + visibility is {verdict} the visible points' convex hull ({ours:.3f} against {hull:.3f}, {ours - hull:+.3f})."""
 
 
+#: Differences of mean IoU smaller than this are reported as level (a tenth of a typical
+#: per-class standard deviation over 18 samples).
+LEVEL = 0.005
+
+
+def _compare(ours: float, theirs: float) -> str:
+    """"above" / "below" / "level with", from the difference of two IoUs."""
+    return "above" if ours - theirs > LEVEL else "below" if ours - theirs < -LEVEL else "level with"
+
+
+def _thesis_point_sentence(loss_optim: float, loss_sdsfn: float, iou_optim: float, iou_sdsfn: float) -> str:
+    """What the optimisation's fitting loss and IoU say together about the thesis's explanation
+    (a close fit of the visible points with a wrong unseen side)."""
+    closer = loss_optim < loss_sdsfn
+    fit = (f"The optimisation fits the visible points {'more' if closer else 'less'} closely (mean squared "
+           f"radial distance {loss_optim:.4f} cm² against SDSFN's {loss_sdsfn:.4f} cm²)")
+    if closer and iou_optim < iou_sdsfn - LEVEL:
+        return (fit + f", yet its full shape is worse (IoU {iou_optim:.3f} against {iou_sdsfn:.3f}): a low fitting "
+                "loss on a partial view does not mean the unseen side is right, as the thesis says.")
+    if closer:
+        return (fit + f" and its full shape is {'better' if iou_optim > iou_sdsfn + LEVEL else 'as good'} (IoU "
+                f"{iou_optim:.3f} against {iou_sdsfn:.3f}): here the thesis's explanation is not borne out.")
+    return (fit + f"; its IoU is {iou_optim:.3f} against {iou_sdsfn:.3f}, so its shortfall is not explained by an "
+            "unbounded unseen side alone.")
+
+
+def _beside_thesis(ours: dict[str, float], thesis: dict[str, Any], table: str, pairs: tuple[tuple[str, str], ...]
+                   ) -> str:
+    """One clause per (our method, thesis method) pair: both means and the difference; empty
+    when the file gives no complete row for any pair."""
+    out = []
+    for mine, theirs in pairs:
+        reference = thesis_mean(thesis, table, theirs)
+        if reference is None or mine not in ours:
+            continue
+        out.append(f"{LABELS[mine]} {ours[mine]:.3f} is {_compare(ours[mine], reference)} the thesis's "
+                   f"{LABELS[theirs]} {reference:.3f} ({ours[mine] - reference:+.3f})")
+    return "; ".join(out) + "." if out else ""
+
+
+def _difference_table(rows: list[dict[str, Any]], table: str, thesis: dict[str, Any],
+                      pairs: tuple[tuple[str, str], ...]) -> str:
+    """Per class: the thesis's value, ours and the difference, for each (ours, thesis) pair; a
+    class is marked ✓ where ours is at least the thesis's value − 0.03."""
+    pairs = tuple((m, t) for m, t in pairs if any(v is not None for v in thesis.get(table, {}).get(t, {}).values()))
+    if not pairs:
+        return ""
+    head = ["class"]
+    for mine, theirs in pairs:
+        head += [f"{LABELS[theirs]} (thesis)", f"{LABELS[mine]} (ours)", "Δ"]
+    lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
+    for r in rows:
+        cls = r["class"]
+        cells = [f"**{cls}**" if cls == "all" else cls.replace("_", " ")]
+        for mine, theirs in pairs:
+            reference = thesis_mean(thesis, table, theirs) if cls == "all" else thesis_value(thesis, table, theirs, cls)
+            value = r[f"{mine}_iou_mean"]
+            if reference is None:
+                cells += ["n/a", f"{value:.3f}", ""]
+            else:
+                mark = " ✓" if value >= reference - 0.03 else ""
+                cells += [f"{reference:.3f}", f"{value:.3f}", f"{value - reference:+.3f}{mark}"]
+        lines.append("| " + " | ".join(cells) + " |")
+    return "\n".join(lines)
+
+
 def _effect(delta: float) -> str:
     return "helps" if delta > 0.005 else "hurts" if delta < -0.005 else "makes no real change"
 
@@ -216,11 +288,8 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
 - **Single primitives (thesis Table 4.1).** SDSFN reaches a mean voxel IoU of
   **{p_iou['sdsfn']:.3f}** against **{p_iou['optim']:.3f}** for gradient-descent optimisation of
   the visible points, a margin of {prim['sdsfn_minus_optim']:+.3f}, on {prim['count']} samples.
-- **The thesis's point, measured.** The optimisation fits the visible points
-  {'more' if prim['fit_loss_cm2']['optim'] < prim['fit_loss_cm2']['sdsfn'] else 'less'} closely
-  (mean squared radial distance {prim['fit_loss_cm2']['optim']:.4f} cm² against SDSFN's
-  {prim['fit_loss_cm2']['sdsfn']:.4f} cm²), yet its full shape is worse: a low fitting loss on a
-  partial view does not mean the unseen side is right.
+- **The thesis's point, measured.** {_thesis_point_sentence(prim['fit_loss_cm2']['optim'],
+  prim['fit_loss_cm2']['sdsfn'], p_iou['optim'], p_iou['sdsfn'])}
 - **Refinement.** A few robust gradient steps on SDSFN's estimate change its IoU by
   {refine_delta:+.3f} ({'it helps' if refine_delta > 0.005 else 'it does not help' if refine_delta < -0.005 else 'no real change'}).
 - **Visibility-consistent refinement** (the free space in front of the observed points and
@@ -229,6 +298,9 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   **{o_iou['dsqnet']:.3f}** against **{o_iou['icp']:.3f}** for multi-start ICP against a
   primitive library on the same segments, a margin of {obj['dsqnet_minus_icp']:+.3f}, on
   {obj['count']} samples.
+- **Beside the thesis.** Table 4.1: {_beside_thesis(p_iou, thesis, 'primitives', (('sdsfn', 'sdsfn'),
+  ('sdsfn_vis', 'sdsfn'), ('optim', 'optim')))} Table 4.2: {_beside_thesis(o_iou, thesis, 'objects',
+  (('dsqnet', 'dsqnet'), ('dsqnet_vis', 'dsqnet'), ('icp', 'icp')))}
 
 ## How it was measured
 
@@ -262,11 +334,21 @@ Mean voxel IoU ± standard deviation over the samples of each class.
 
 {_thesis_note(thesis, 'primitives', ('sdsfn', 'optim'))}
 
+Beside the thesis (Δ = ours − thesis; ✓ where ours is at least the thesis's value − 0.03):
+
+{_difference_table(summaries['primitives'], 'primitives', thesis, (('sdsfn', 'sdsfn'), ('sdsfn_vis', 'sdsfn'),
+                                                                    ('optim', 'optim')))}
+
 ## Table 4.2 — twelve classes: DSQNet vs multi-start ICP
 
 {_table(summaries['objects'], 'objects', thesis, ('dsqnet', 'icp'))}
 
 {_thesis_note(thesis, 'objects', ('dsqnet', 'icp'))}
+
+Beside the thesis (Δ = ours − thesis; ✓ where ours is at least the thesis's value − 0.03):
+
+{_difference_table(summaries['objects'], 'objects', thesis, (('dsqnet', 'dsqnet'), ('dsqnet_vis', 'dsqnet'),
+                                                              ('icp', 'icp')))}
 
 {_external_section(external, ev)}
 

@@ -9,7 +9,7 @@ import pytest
 
 from dsq.eval.samples import pick_views
 from dsq.eval.tables import headline, read_csv, summarise, write_csv
-from dsq.eval.thesis import ThesisFileError, load_thesis
+from dsq.eval.thesis import ThesisFileError, load_thesis, thesis_mean
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -62,13 +62,26 @@ def test_reference_file_loads_and_bad_values_are_named(tmp_path: Path) -> None:
     thesis = load_thesis(ROOT / "references/thesis.yaml")
     assert set(thesis["primitives"]) == {"sdsfn", "optim"} and set(thesis["objects"]) == {"dsqnet", "icp"}
     assert len(thesis["objects"]["dsqnet"]) == 12
-    assert thesis["grasp"] == {"successes": 59, "trials": 70}
+    assert thesis["grasp"]["successes"] == 59 and thesis["grasp"]["trials"] == 70
+    assert thesis["grasp"]["per_object"]["dumbbell"] == 1 and len(thesis["grasp"]["per_object"]) == 14
+    # The means that docs/ and the thesis quote, recomputed from the transcribed rows.
+    assert thesis_mean(thesis, "primitives", "sdsfn") == pytest.approx(0.854, abs=5e-4)
+    assert thesis_mean(thesis, "primitives", "optim") == pytest.approx(0.495, abs=5e-4)
+    assert thesis_mean(thesis, "objects", "dsqnet") == pytest.approx(0.837, abs=5e-4)
+    assert thesis_mean(thesis, "objects", "icp") == pytest.approx(0.6835, abs=1e-4)  # quoted as 0.684
+    assert thesis["times"]["primitives"] == {"sdsfn": 0.023, "optim": 21.43}
     bad = tmp_path / "bad.yaml"
     bad.write_text("table_4_1:\n  sdsfn: {box: 1.7}\n")
     with pytest.raises(ThesisFileError, match=r"table_4_1\.sdsfn\.box"):
         load_thesis(bad)
     with pytest.raises(ThesisFileError, match="not found"):
         load_thesis(tmp_path / "missing.yaml")
+    bad.write_text("table_4_3:\n  real_robot: {successes: 9, trials: 10, trials_per_object: 5, per_object: {a: 5, b: 5}}\n")
+    with pytest.raises(ThesisFileError, match="do not add up"):
+        load_thesis(bad)
+    bad.write_text("times_s:\n  table_4_1: {sdsfn: -1}\n")
+    with pytest.raises(ThesisFileError, match=r"times_s\.table_4_1\.sdsfn"):
+        load_thesis(bad)
 
 
 def test_the_visibility_sentence_follows_the_numbers() -> None:
@@ -80,3 +93,31 @@ def test_the_visibility_sentence_follows_the_numbers() -> None:
     assert "helps" in better and "+0.100" in better
     assert "hurts" in worse and "-0.100" in worse
     assert "no real change" in same
+
+
+def test_the_thesis_sentence_flips_with_the_numbers() -> None:
+    from dsq.reporting import _thesis_point_sentence
+
+    as_thesis = _thesis_point_sentence(0.03, 0.27, 0.58, 0.77)
+    assert "yet its full shape is worse" in as_thesis and "as the thesis says" in as_thesis
+    flipped = _thesis_point_sentence(0.03, 0.27, 0.80, 0.77)
+    assert "better" in flipped and "not borne out" in flipped and "worse" not in flipped
+    looser = _thesis_point_sentence(0.30, 0.27, 0.58, 0.77)
+    assert "less closely" in looser and "yet" not in looser
+
+
+def test_the_thesis_comparison_gives_differences_and_marks() -> None:
+    from dsq.reporting import _beside_thesis, _difference_table
+
+    thesis = {"primitives": {"sdsfn": {"box": 0.80, "cone": 0.90}}}
+    rows = [{"class": "box", "sdsfn_iou_mean": 0.78}, {"class": "cone", "sdsfn_iou_mean": 0.70},
+            {"class": "all", "sdsfn_iou_mean": 0.74}]
+    table = _difference_table(rows, "primitives", thesis, (("sdsfn", "sdsfn"),))
+    lines = table.splitlines()
+    assert "| box | 0.800 | 0.780 | -0.020 ✓ |" in lines
+    assert "| cone | 0.900 | 0.700 | -0.200 |" in lines
+    assert "| **all** | 0.850 | 0.740 | -0.110 |" in lines
+    sentence = _beside_thesis({"sdsfn": 0.74}, thesis, "primitives", (("sdsfn", "sdsfn"),))
+    assert "below" in sentence and "-0.110" in sentence
+    assert "above" in _beside_thesis({"sdsfn": 0.90}, thesis, "primitives", (("sdsfn", "sdsfn"),))
+    assert _difference_table(rows, "primitives", {}, (("sdsfn", "sdsfn"),)) == ""
