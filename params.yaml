@@ -36,7 +36,7 @@ train_seg:
   embedding: 256
   head: [128, 64]
   dropout: 0.3
-  epochs: 6
+  epochs: 12
   samples_per_epoch: 2000
   batch_size: 16
   lr: 0.002
