@@ -150,3 +150,18 @@ def test_straight_line_out_of_reach_is_none_and_bad_spacing_is_refused(model: mu
     assert ik.straight_line_path(model, start, _top_down(1.4, 0.0, 0.2), q0, 0.1) is None
     with pytest.raises(ValueError, match="spacing"):
         ik.straight_line_path(model, start, start, q0, 0.0)
+
+
+def test_a_frozen_joint_past_its_limit_gives_no_solution_instead_of_an_error() -> None:
+    # After a firm grasp the simulated fingers can sit a little past their joint limits; the
+    # IK's QP is then infeasible for every step, which must read as "no solution".
+    box = DSQ.from_named(a1=0.02, a2=0.02, a3=0.02, e1=0.1, e2=0.1)
+    pose = np.eye(4)
+    pose[:3, 3] = [0.3, 0.3, 0.02]
+    sim = scene.build_scene(geometry_from_parts([box]), object_pose=pose, width=0.05)
+    base = sim.data.qpos.copy()
+    finger = sim.model.joint(panda.FINGER_JOINTS[0])
+    base[finger.qposadr[0]] = finger.range[0] - 0.005
+    target = forward(sim.model, np.clip(panda.HOME + 0.3, *panda.arm_joint_limits(sim.model).T))
+    result = ik.solve_ik(sim.model, target, base_qpos=base)
+    assert result.q is None and np.isinf(result.position_error)

@@ -20,6 +20,7 @@ from typing import NamedTuple, Sequence
 import mink
 import mujoco
 import numpy as np
+from mink.exceptions import NoSolutionFound
 
 from dsq.sim import panda
 
@@ -122,12 +123,18 @@ def solve_ik(
         q[qadr] = np.clip(np.asarray(seed, dtype=np.float64), lower, upper)
         configuration = mink.Configuration(model, q)
         posture.set_target(q)
+        dp = dr = float("inf")
         for _ in range(max_iterations):
             # dt = 1: the QP's velocity is directly the configuration step.
-            velocity = mink.solve_ik(
-                configuration, [frame, posture], dt=1.0, solver=solver, damping=1e-6,
-                limits=limits, constraints=constraints,
-            )
+            try:
+                velocity = mink.solve_ik(
+                    configuration, [frame, posture], dt=1.0, solver=solver, damping=1e-6,
+                    limits=limits, constraints=constraints,
+                )
+            except NoSolutionFound:
+                # Infeasible from here: a frozen joint (a finger pressed past its limit by a
+                # grasp, say) already violates its bound, so no step satisfies the limits.
+                break
             configuration.integrate_inplace(velocity, 1.0)
             grip = configuration.get_transform_frame_to_world(panda.GRIP_SITE, "site").as_matrix()
             dp, dr = pose_errors(grip, target)
