@@ -1,16 +1,25 @@
-# The pipeline. Each stage is `python -m stages.<name>`, reads its own params section and
-# writes only its declared outputs. Switch profile with `python -m dsq.profile use <name>`.
+# The pipeline. Each stage is `python -m stages.<name>` with every path it reads or writes on
+# its command line, and lists as deps the code it runs: the project modules it imports,
+# transitively (tests/test_dvc_deps.py checks both). Switch profile with
+# `python -m dsq.profile use <name>`.
+#
+# Small results (metrics, summary tables, figures, REPORT.md) are `cache: false`: git holds
+# them, so a clone shows the results and `dvc metrics diff` / `dvc plots diff` compare commits.
+# Data, shards, models, prediction tables and trial logs stay in the DVC cache.
 stages:
   synth:
-    cmd: python -m stages.synth
+    cmd: python -m stages.synth --params params.yaml --out data/objects
     deps:
+      - stages/__init__.py
       - stages/synth.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
       - dsq/objects
       - dsq/shape
-      - dsq/config.py
-      - dsq/params_schema.py
-      - dsq/atomic.py
-      - dsq/seeding.py
     params:
       - seed
       - synth
@@ -18,16 +27,20 @@ stages:
       - data/objects
 
   render:
-    cmd: python -m stages.render
+    cmd: python -m stages.render --params params.yaml --objects data/objects --out data/views
     deps:
+      - stages/__init__.py
       - stages/render.py
-      - dsq/render
-      - dsq/workers.py
-      - dsq/objects/mesh_io.py
-      - dsq/config.py
-      - dsq/params_schema.py
+      - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/hardware.py
+      - dsq/params_schema.py
       - dsq/seeding.py
+      - dsq/workers.py
+      - dsq/objects
+      - dsq/render
       - data/objects
     params:
       - seed
@@ -36,17 +49,23 @@ stages:
       - data/views
 
   shard:
-    cmd: python -m stages.shard
+    cmd: python -m stages.shard --params params.yaml --objects data/objects --views data/views --out data/shards
     deps:
+      - stages/__init__.py
       - stages/shard.py
-      - dsq/data
-      - dsq/workers.py
-      - dsq/shape
-      - dsq/render/store.py
-      - dsq/config.py
-      - dsq/params_schema.py
+      - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/hardware.py
+      - dsq/params_schema.py
       - dsq/seeding.py
+      - dsq/workers.py
+      - dsq/cloud
+      - dsq/data
+      - dsq/objects
+      - dsq/render
+      - dsq/shape
       - data/objects
       - data/views
     params:
@@ -56,10 +75,21 @@ stages:
       - data/shards
 
   train_seg:
-    cmd: python -m stages.train_seg
+    cmd: >-
+      python -m stages.train_seg --params params.yaml --shards data/shards --model data/models/seg.pt
+      --reports reports/train --checkpoints data/checkpoints
     deps:
+      - stages/__init__.py
       - stages/train_seg.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/data
       - dsq/nets
+      - dsq/shape
       - dsq/train
       - data/shards
     params:
@@ -81,12 +111,25 @@ stages:
           cache: false
 
   train_fit:
-    cmd: python -m stages.train_fit
+    cmd: >-
+      python -m stages.train_fit --params params.yaml --shards data/shards --objects data/objects
+      --model data/models/fit.pt --reports reports/train --checkpoints data/checkpoints/fit
     deps:
+      - stages/__init__.py
       - stages/train_fit.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/cloud
+      - dsq/data
+      - dsq/eval
       - dsq/nets
+      - dsq/objects
+      - dsq/shape
       - dsq/train
-      - dsq/eval/iou.py
       - data/shards
       - data/objects
     params:
@@ -108,17 +151,29 @@ stages:
           cache: false
 
   evaluate:
-    cmd: python -m stages.evaluate
+    cmd: >-
+      python -m stages.evaluate --params params.yaml --objects data/objects --views data/views
+      --models data/models --thesis references/thesis.yaml --out reports/eval
     deps:
+      - stages/__init__.py
       - stages/evaluate.py
-      - dsq/eval
-      - dsq/render
-      - dsq/nets
-      - dsq/recognition.py
-      - dsq/visibility.py
-      - dsq/hypotheses.py
-      - dsq/viewpoint.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
       - dsq/hardware.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/workers.py
+      - dsq/cloud
+      - dsq/data
+      - dsq/estimate
+      - dsq/eval
+      - dsq/nets
+      - dsq/objects
+      - dsq/render
+      - dsq/shape
+      - dsq/visualise.py
       - references/thesis.yaml
       - data/objects
       - data/views
@@ -131,27 +186,44 @@ stages:
       - evaluate
     outs:
       - reports/eval/predictions.parquet
-      - reports/eval/primitives.csv
-      - reports/eval/objects.csv
-      - reports/eval/external.csv
-      - reports/eval/figures
+      - reports/eval/primitives.csv:
+          cache: false
+      - reports/eval/objects.csv:
+          cache: false
+      - reports/eval/external.csv:
+          cache: false
+      - reports/eval/figures:
+          cache: false
     metrics:
       - reports/eval/metrics.json:
           cache: false
 
   grasp:
-    cmd: python -m stages.grasp
+    cmd: >-
+      python -m stages.grasp --params params.yaml --objects data/objects --models data/models
+      --out reports/grasp
     deps:
+      - stages/__init__.py
       - stages/grasp.py
-      - dsq/sim
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/hardware.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/workers.py
+      - dsq/cloud
+      - dsq/data
+      - dsq/estimate
+      - dsq/eval
       - dsq/grasp
       - dsq/nets
-      - dsq/recognition.py
-      - dsq/visibility.py
-      - dsq/hypotheses.py
-      - dsq/viewpoint.py
+      - dsq/objects
       - dsq/render
-      - dsq/eval/optimisation.py
+      - dsq/shape
+      - dsq/sim
+      - dsq/visualise.py
       - data/objects
       - data/models/seg.pt
       - data/models/fit.pt
@@ -161,20 +233,36 @@ stages:
       - grasp
     outs:
       - reports/grasp/trials.parquet
-      - reports/grasp/summary.csv
-      - reports/grasp/failures.csv
-      - reports/grasp/success.png
       - reports/grasp/logs
+      - reports/grasp/summary.csv:
+          cache: false
+      - reports/grasp/failures.csv:
+          cache: false
+      - reports/grasp/success.png:
+          cache: false
+      - reports/grasp/trial.png:
+          cache: false
     metrics:
       - reports/grasp/metrics.json:
           cache: false
 
   report:
-    cmd: python -m stages.report
+    cmd: python -m stages.report --params params.yaml --reports reports --thesis references/thesis.yaml
     deps:
+      - stages/__init__.py
       - stages/report.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/errors.py
+      - dsq/params_schema.py
       - dsq/reporting.py
-      - dsq/eval/thesis.py
+      - dsq/seeding.py
+      - dsq/eval
+      - dsq/objects
+      - dsq/render
+      - dsq/shape
+      - dsq/visualise.py
       - references/thesis.yaml
       - reports/train/seg_metrics.json
       - reports/train/fit_metrics.json
@@ -187,11 +275,13 @@ stages:
       - reports/grasp/summary.csv
       - reports/grasp/failures.csv
       - reports/grasp/success.png
+      - reports/grasp/trial.png
     params:
       - profile
       - seed
     outs:
-      - reports/REPORT.md
+      - reports/REPORT.md:
+          cache: false
     metrics:
       - reports/metrics.json:
           cache: false

@@ -32,7 +32,7 @@ def main() -> None:
     parser.add_argument("--device", default="cpu")
     args = parser.parse_args()
 
-    from dsq.recognition import Recogniser
+    from dsq.estimate.recognition import Recogniser
     from dsq.render.store import read_views
     from dsq.train.runtime import configure_threads
 

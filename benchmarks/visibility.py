@@ -5,7 +5,7 @@ hypotheses, switched off.
 
 On ``--per-class`` objects of every primitive class of ``--split`` (``val`` for tuning; ``test``
 for the figures in docs/recognition.md), one seeded view each: SDSFN on the whole cloud, then
-:func:`dsq.hypotheses.refine_with_hypotheses` from the view's camera with all four terms and the
+:func:`dsq.estimate.hypotheses.refine_with_hypotheses` from the view's camera with all four terms and the
 tube hypotheses, then without the tubes, and with each of free space, silhouette and prior
 switched off, and with the surface term alone. Prints the mean voxel IoU (64³) per variant and
 class, the median time of the full variant, and the hardware.
@@ -23,12 +23,12 @@ import numpy as np
 import torch
 
 from benchmarks.data_pipeline import hardware
+from dsq.estimate.hypotheses import refine_with_hypotheses
+from dsq.estimate.recognition import Recogniser
+from dsq.estimate.visibility import VisibilityWeights
 from dsq.eval.iou import iou_dsqs_mesh
 from dsq.eval.samples import test_samples
-from dsq.hypotheses import refine_with_hypotheses
 from dsq.objects.primitives import FAMILIES
-from dsq.recognition import Recogniser
-from dsq.visibility import VisibilityWeights
 
 
 def variants(full: VisibilityWeights) -> dict[str, tuple[VisibilityWeights, bool]]:

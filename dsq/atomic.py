@@ -21,13 +21,15 @@ import tempfile
 from pathlib import Path
 from typing import Any, Iterator
 
+from dsq.errors import DsqError
+
 MARKER = ".dsq-output"
 """The file that marks a folder as written by dsq (JSON: ``{"writer": <stage>, …}``)."""
 
 _NOTE = "written by dsq; the next run of this stage replaces this folder"
 
 
-class OutputError(ValueError):
+class OutputError(DsqError):
     """An output path dsq will not write to (a user's folder, a file, the working folder)."""
 
 
@@ -228,11 +230,13 @@ def write_json(data: Any, final: str | Path) -> None:
         tmp.write_text(json.dumps(data, indent=2, sort_keys=True) + "\n")
 
 
-def save_png(fig: Any, final: str | Path, dpi: int = 90) -> None:
-    """A matplotlib figure, laid out tight, as a PNG at ``final`` (atomically); then closed."""
+def save_png(fig: Any, final: str | Path, dpi: int = 90, tight: bool = True) -> None:
+    """A matplotlib figure as a PNG at ``final`` (atomically), laid out tight unless the caller
+    placed its axes itself (``tight=False``); then closed."""
     import matplotlib.pyplot as plt
 
-    fig.tight_layout()
+    if tight:
+        fig.tight_layout()
     with atomic_file(final) as tmp:
         fig.savefig(tmp, format="png", dpi=dpi)
     plt.close(fig)

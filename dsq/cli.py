@@ -24,8 +24,14 @@ from typing import Any
 
 import numpy as np
 
-from dsq.cloud_io import CloudError, check_points, pcd_viewpoint, prepare_cloud, read_cloud
-from dsq.outputs import OutputPathError, OutputSet
+from dsq.cloud.io import check_points, pcd_viewpoint, prepare_cloud, read_cloud
+from dsq.errors import DsqError
+from dsq.outputs import OutputSet
+
+
+class UsageError(DsqError):
+    """A command-line value that cannot be used (one line naming the option)."""
+
 
 MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb")
 
@@ -61,28 +67,28 @@ def _parser() -> argparse.ArgumentParser:
 
 
 def _three_numbers(text: str, option: str, alternative: str = "") -> np.ndarray:
-    """``"x,y,z"`` → (3,) finite float64; ``ValueError`` naming ``option`` otherwise
+    """``"x,y,z"`` → (3,) finite float64; ``UsageError`` naming ``option`` otherwise
     (``alternative``: what else the option accepts, for the message)."""
     try:
         values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
     except ValueError:
-        raise ValueError(f"{option} must be three numbers x,y,z{alternative}, got {text!r}") from None
+        raise UsageError(f"{option} must be three numbers x,y,z{alternative}, got {text!r}") from None
     if values.shape != (3,) or not np.all(np.isfinite(values)):
-        raise ValueError(f"{option} must be three finite numbers x,y,z{alternative}, got {text!r}")
+        raise UsageError(f"{option} must be three finite numbers x,y,z{alternative}, got {text!r}")
     return values
 
 
 def parse_normal(text: str) -> np.ndarray:
-    """``"x,y,z"`` → unit vector (3,); ``ValueError`` naming the problem otherwise."""
+    """``"x,y,z"`` → unit vector (3,); ``UsageError`` naming the problem otherwise."""
     values = _three_numbers(text, "--table-normal")
     if np.linalg.norm(values) < 1e-9:
-        raise ValueError(f"--table-normal must be three finite numbers x,y,z, not all zero, got {text!r}")
+        raise UsageError(f"--table-normal must be three finite numbers x,y,z, not all zero, got {text!r}")
     return values / np.linalg.norm(values)
 
 
 def parse_viewpoint(text: str | None, cloud: Path) -> np.ndarray | None:
     """``--viewpoint``: ``"x,y,z"`` → (3,), ``"none"`` → None, unset → the PCD's VIEWPOINT or the
-    origin; ``ValueError`` naming the problem otherwise."""
+    origin; ``UsageError`` naming the problem otherwise."""
     if text is None:
         from_file = pcd_viewpoint(cloud)
         return np.zeros(3) if from_file is None else from_file
@@ -130,7 +136,7 @@ def _load(args: argparse.Namespace) -> np.ndarray:
     args.models, why = choose_models(args.models)
     cloud = prepare_cloud(points, source=args.cloud, remove_outliers=not args.keep_outliers)
     if args.viewpoint is not None:
-        from dsq.viewpoint import check_viewpoint
+        from dsq.cloud.viewpoint import check_viewpoint
 
         check_viewpoint(cloud.points, args.viewpoint)
     args.notes = [f"models: {args.models} ({why})"]
@@ -142,7 +148,7 @@ def _load(args: argparse.Namespace) -> np.ndarray:
 
 def _recogniser(args: argparse.Namespace):
     """The loaded networks of ``args.models``."""
-    from dsq.recognition import Recogniser
+    from dsq.estimate.recognition import Recogniser
 
     return Recogniser.load(args.models, args.device)
 
@@ -175,7 +181,7 @@ def _write_text(text: str):
 def grasp_command(args: argparse.Namespace) -> int:
     normal = parse_normal(args.table_normal)
     if args.max_grasps < 1:
-        raise ValueError(f"--max-grasps must be at least 1, got {args.max_grasps}")
+        raise UsageError(f"--max-grasps must be at least 1, got {args.max_grasps}")
     outputs = OutputSet(inputs=(args.cloud,))
     outputs.add("--out", args.out, (".json",))
     points = _load(args)
@@ -229,7 +235,7 @@ def main(argv: list[str] | None = None) -> int:
             return recognise_command(args)
         if args.command == "grasp":
             return grasp_command(args)
-    except (CloudError, OutputPathError, FileNotFoundError, ValueError) as exc:
+    except (DsqError, OSError) as exc:  # bad input; anything else is a bug and keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 2

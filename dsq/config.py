@@ -17,8 +17,10 @@ from typing import Any
 
 import yaml
 
+from dsq.errors import DsqError
 
-class ParamError(ValueError):
+
+class ParamError(DsqError):
     """A malformed or out-of-range parameter; its message is one line naming the key."""
 
 

@@ -14,12 +14,13 @@ from pathlib import Path
 from typing import Callable
 
 from dsq.atomic import current_umask
+from dsq.errors import DsqError
 
 #: A function that writes one output's content to the (temporary) path it is given.
 Writer = Callable[[Path], None]
 
 
-class OutputPathError(ValueError):
+class OutputPathError(DsqError):
     """An output path that cannot be written; the message is one line naming it."""
 
 

@@ -19,7 +19,7 @@ CLASSES: tuple[str, ...] = (
 )
 #: ``dsq.sim.trial.METHODS``: the grasping trials' shape-estimation methods.
 GRASP_METHODS: tuple[str, ...] = ("sdsfn", "gt", "raw", "optim")
-#: ``dsq.eval.optimisation.MAX_STARTS``: starts of the gradient-descent baseline.
+#: ``dsq.estimate.optimisation.MAX_STARTS``: starts of the gradient-descent baseline.
 MAX_OPTIM_STARTS = 6
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
 

@@ -10,12 +10,13 @@ from typing import Any
 from dsq import params_schema
 from dsq.atomic import atomic_file, write_json
 from dsq.config import validate
+from dsq.errors import DsqError
 from dsq.eval.figures import LABELS, TITLES
 from dsq.eval.tables import TABLE_METHODS, read_csv
 from dsq.eval.thesis import load_thesis, thesis_mean, thesis_value
 
 
-class ReportInputError(ValueError):
+class ReportInputError(DsqError):
     """A missing or malformed artifact (one-line message)."""
 
 
@@ -158,6 +159,11 @@ Failure stages (where the unsuccessful trials stopped):
 Measured on {grasp['hardware']}, {grasp['workers']} worker process(es) running at once.
 
 ![success per object](grasp/success.png)
+
+One trial at the moment of the grasp (the first successful SDSFN trial of the mug, the hammer
+or the padlock, else of any object):
+
+![one trial](grasp/trial.png)
 
 Every trial is logged as MCAP under `reports/grasp/logs/` (observed cloud, estimated
 primitives, candidate and chosen grasps, joint states, object pose, events, outcome).
@@ -319,7 +325,7 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   *SDSFN + refinement*: SDSFN's estimate after a few robust (pseudo-Huber) gradient steps on
   the visible points. *… + visibility*: the estimate refined (or, for the optimisation, fitted) with two more
   terms, free space along the observed rays and outside the silhouette, from the stored camera
-  position (`dsq/visibility.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
+  position (`dsq/estimate/visibility.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
   ICP*: the same segments, each matched against a library of exact primitive shapes (5 values
   per shape parameter per family, sized relative to the segment) by open3d point-to-plane ICP
   from several orientations; the highest fitness wins.

@@ -15,7 +15,7 @@ import sys
 from pathlib import Path
 
 from dsq.config import load_params
-from dsq.train.models import load_payload
+from dsq.nets.model_file import load_payload
 
 #: The weights folder inside the package.
 WEIGHTS = Path(__file__).resolve().parent / "weights"

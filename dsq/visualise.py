@@ -1,9 +1,10 @@
-"""Pictures for people: a partial cloud over its fitted DSQs, from two viewpoints."""
+"""Pictures for people: a partial cloud over its fitted DSQs, from two viewpoints, and the
+flat-shaded mesh drawing that the report's figures share."""
 
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 
@@ -50,3 +51,45 @@ def cloud_and_shapes_png(points: np.ndarray, dsqs: Sequence[DSQ], path: str | Pa
     if title:
         fig.suptitle(title)
     save_png(fig, path)
+
+
+#: Direction (unit, in the view frame) of the light that shades the surfaces.
+_LIGHT = np.array([0.3, -0.5, 0.8]) / np.linalg.norm([0.3, -0.5, 0.8])
+
+
+def shade_mesh(ax: Any, vertices: np.ndarray, faces: np.ndarray, colour: np.ndarray, alpha: float,
+           view: np.ndarray) -> None:
+    """Draw a triangle mesh (vertices (v, 3), faces (f, 3)) as flat-shaded polygons: Lambert
+    shading of each face against a light fixed relative to the ``view`` direction (3,)."""
+    from mpl_toolkits.mplot3d.art3d import Poly3DCollection
+
+    triangles = vertices[faces]
+    normals = np.cross(triangles[:, 1] - triangles[:, 0], triangles[:, 2] - triangles[:, 0])
+    normals /= np.linalg.norm(normals, axis=1, keepdims=True) + 1e-12
+    up = np.array([0.0, 0.0, 1.0])
+    right = np.cross(view, up)
+    right /= np.linalg.norm(right) + 1e-12
+    light = _LIGHT[0] * right + _LIGHT[1] * np.cross(right, view) + _LIGHT[2] * -view
+    brightness = 0.35 + 0.65 * np.abs(normals @ light)  # two-sided: hull faces need not be oriented
+    colours = np.clip(colour[None, :3] * brightness[:, None], 0, 1)
+    ax.add_collection3d(Poly3DCollection(triangles, facecolors=np.c_[colours, np.full(len(colours), alpha)],
+                                         edgecolors="none"))
+
+
+def view_direction(elev: float, azim: float) -> np.ndarray:
+    """The unit direction (3,) a matplotlib 3-D camera at ``elev``, ``azim`` (degrees) looks in."""
+    e, a = np.radians(elev), np.radians(azim)
+    return -np.array([np.cos(e) * np.cos(a), np.cos(e) * np.sin(a), np.sin(e)])
+
+
+def dsqs_mesh(dsqs: Sequence[DSQ], resolution: int = 16) -> tuple[np.ndarray, np.ndarray]:
+    """One triangle soup of all parts: vertices (v, 3) and faces (f, 3), a coarse mesh each."""
+    from dsq.shape.surface import dsq_mesh
+
+    vertices, faces, offset = [], [], 0
+    for d in dsqs:
+        mesh = dsq_mesh(d, resolution)
+        vertices.append(np.asarray(mesh.vertices))
+        faces.append(np.asarray(mesh.faces) + offset)
+        offset += len(mesh.vertices)
+    return np.concatenate(vertices), np.concatenate(faces)

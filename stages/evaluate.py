@@ -7,10 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from dsq.config import ParamError, load_params
+from dsq.config import load_params
+from dsq.errors import DsqError
 from dsq.eval.evaluation import evaluate
-from dsq.eval.samples import EvaluationInputError
-from dsq.eval.thesis import ThesisFileError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -25,7 +24,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         metrics = evaluate(load_params(args.params), args.objects, args.views, args.models, args.out, args.thesis,
                            progress=sys.stderr.isatty())
-    except (ParamError, EvaluationInputError, ThesisFileError, FileNotFoundError, ValueError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     summary = {t: metrics[t]["iou_mean"] for t in ("primitives", "objects") if t in metrics}

@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from dsq.config import ParamError, load_params
+from dsq.config import load_params
+from dsq.errors import DsqError
 from dsq.sim.grasp_stage import run_grasp_stage
 
 
@@ -21,7 +22,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         metrics = run_grasp_stage(load_params(args.params), args.objects, args.models, args.out,
                                   progress=sys.stderr.isatty())
-    except (ParamError, FileNotFoundError, ValueError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({m: round(v["success_rate"], 3) for m, v in metrics["methods"].items()}))

@@ -11,8 +11,8 @@ from __future__ import annotations
 import argparse
 import sys
 
-from dsq.atomic import OutputError
-from dsq.config import ParamError, load_params
+from dsq.config import load_params
+from dsq.errors import DsqError
 from dsq.render.settings import RenderSettings
 
 
@@ -28,13 +28,10 @@ def main(argv: list[str] | None = None) -> int:
     try:
         # validate first: a bad profile fails before the (slow to import) renderer loads
         settings = RenderSettings.from_params(load_params(args.params))
-        from dsq.render.views import RenderInputError, read_objects, render_objects
+        from dsq.render.views import read_objects, render_objects
 
-        try:
-            summary = render_objects(read_objects(args.objects), settings, args.out)
-        except RenderInputError as exc:
-            raise _StageError(str(exc)) from None
-    except (ParamError, OutputError, _StageError) as exc:
+        summary = render_objects(read_objects(args.objects), settings, args.out)
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {str(exc).splitlines()[0] if str(exc) else type(exc).__name__}", file=sys.stderr)
         return 2
     views, pts = summary["views"], summary["points_per_view"]
@@ -44,10 +41,6 @@ def main(argv: list[str] | None = None) -> int:
         f"(median {pts['median']:g}) -> {args.out}"
     )
     return 0
-
-
-class _StageError(Exception):
-    """A bad input file, re-raised so both error kinds share one reporting path."""
 
 
 if __name__ == "__main__":

@@ -6,9 +6,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from dsq.config import ParamError, load_params
-from dsq.eval.thesis import ThesisFileError
-from dsq.reporting import ReportInputError, write_report
+from dsq.config import load_params
+from dsq.errors import DsqError
+from dsq.reporting import write_report
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -19,7 +19,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         write_report(args.reports, args.thesis, load_params(args.params))
-    except (ParamError, ReportInputError, ThesisFileError, KeyError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(f"wrote {args.reports / 'REPORT.md'}")

@@ -7,9 +7,9 @@ import json
 import sys
 from pathlib import Path
 
-from dsq.atomic import OutputError
-from dsq.config import ParamError, load_params
-from dsq.data.sharding import ShardInputError, build_shards
+from dsq.config import load_params
+from dsq.data.sharding import build_shards
+from dsq.errors import DsqError
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -21,7 +21,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = build_shards(load_params(args.params), Path(args.objects), Path(args.views), Path(args.out))
-    except (ParamError, OutputError, ShardInputError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: summary[k] for k in ("objects", "seg_samples", "fit_samples")}))

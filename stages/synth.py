@@ -1,8 +1,8 @@
 """Stage ``synth``: ``python -m stages.synth [--params params.yaml] [--out data/objects]``.
 
 Writes the procedural objects (see :mod:`dsq.objects.synthesis`). Exit status: 0 on
-success, 2 for bad params or an output folder it may not replace, 1 when an object cannot be
-generated; errors are one line.
+success, 2 for bad params, an output folder it may not replace, or an object that cannot be
+generated within ``synth.max_regenerations``; errors are one line.
 """
 
 from __future__ import annotations
@@ -11,9 +11,9 @@ import argparse
 import sys
 from pathlib import Path
 
-from dsq.atomic import OutputError
-from dsq.config import ParamError, load_params
-from dsq.objects.synthesis import SynthError, synthesise_objects
+from dsq.config import load_params
+from dsq.errors import DsqError
+from dsq.objects.synthesis import synthesise_objects
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -23,12 +23,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         summary = synthesise_objects(load_params(args.params), args.out)
-    except (ParamError, OutputError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
-    except SynthError as exc:
-        print(f"error: {exc}", file=sys.stderr)
-        return 1
     print(
         f"synth: {summary.total_objects} objects in {args.out} "
         f"({summary.total_regenerations} regenerations, {summary.seconds:.1f} s)"

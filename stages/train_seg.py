@@ -7,7 +7,8 @@ import json
 import sys
 from pathlib import Path
 
-from dsq.config import ParamError, load_params
+from dsq.config import load_params
+from dsq.errors import DsqError
 from dsq.train.segmentation import train_segmentation
 
 
@@ -24,7 +25,7 @@ def main(argv: list[str] | None = None) -> int:
     try:
         metrics = train_segmentation(load_params(args.params), args.shards, args.model, args.reports,
                                      args.checkpoints / "seg.pt", progress=sys.stderr.isatty())
-    except (ParamError, FileNotFoundError, ValueError) as exc:
+    except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2
     print(json.dumps({k: metrics[k] for k in ("test_accuracy", "best_epoch", "train_seconds")}))

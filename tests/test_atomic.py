@@ -17,6 +17,7 @@ import pytest
 
 from dsq.atomic import MARKER, OutputError, atomic_dir, check_output_dir, remove_stale_temps
 from dsq.config import load_params
+from dsq.errors import DsqError
 
 REPO = Path(__file__).resolve().parents[1]
 TINY = REPO / "profiles" / "tiny.yaml"
@@ -89,7 +90,7 @@ def test_atomic_dir_refuses_a_user_folder_and_keeps_it(tmp_path: Path) -> None:
     assert "\n" not in msg and msg.startswith(f"{data.as_posix()}: {REFUSED}")
     assert "give --out an empty or new folder" in msg
     assert _intact(data) and _names(tmp_path) == ["data"]
-    assert isinstance(info.value, ValueError)  # caught by the stages' `except ValueError`
+    assert isinstance(info.value, DsqError)  # what the stages catch
 
 
 def test_refusal_lists_at_most_three_names(tmp_path: Path) -> None:

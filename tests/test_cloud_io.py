@@ -11,7 +11,7 @@ import open3d as o3d
 import pytest
 import trimesh
 
-from dsq.cloud_io import (
+from dsq.cloud.io import (
     MIN_SPREAD,
     OUTLIER_NEIGHBOURS,
     OUTLIER_STD_RATIO,

@@ -228,7 +228,7 @@ def test_every_stage_module_uses_the_schema() -> None:
 
 
 def test_schema_choices_match_the_code() -> None:
-    from dsq.eval.optimisation import MAX_STARTS
+    from dsq.estimate.optimisation import MAX_STARTS
     from dsq.objects.synthesis import CLASSES
     from dsq.sim.trial import METHODS
 

@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsq.data.canonical import apply_transform, canonical_frame, invert_transform
+from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.data.resample import resample, voxel_downsample
 from dsq.data.samples import canonicalise
 from tests.conftest import random_pose

@@ -13,8 +13,8 @@ import pyarrow.parquet as pq
 import pytest
 import yaml
 
+from dsq.cloud.frames import apply_transform, invert_transform
 from dsq.config import ParamError
-from dsq.data.canonical import apply_transform, invert_transform
 from dsq.data.schema import column_fixed, column_points, read_split
 from dsq.data.sharding import build_shards
 from dsq.render.store import views_table

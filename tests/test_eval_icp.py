@@ -5,7 +5,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from dsq.eval.icp import LIBRARY_GRID, icp_fit, library, orientations, place_starts, template_surface
+from dsq.estimate.icp import LIBRARY_GRID, icp_fit, library, orientations, place_starts, template_surface
 from dsq.eval.iou import iou_dsqs
 from dsq.objects.primitives import FAMILIES
 from dsq.shape.deformation import undeform

@@ -7,14 +7,14 @@ import numpy as np
 import pytest
 
 from dsq.config import load_params
+from dsq.estimate.hypotheses import fit_arc, refine_with_hypotheses, tube_hypothesis
+from dsq.estimate.visibility import refine_runs, view_evidence
 from dsq.eval.iou import iou_dsqs
-from dsq.hypotheses import fit_arc, refine_with_hypotheses, tube_hypothesis
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import dsq_mesh
-from dsq.visibility import refine_runs, view_evidence
 from tests.conftest import ROOT
 
 RING, TUBE, ARC = 0.07, 0.018, 4.2  # a truncated torus of 240°

@@ -10,11 +10,11 @@ import numpy as np
 import pytest
 import trimesh
 
-from dsq.cloud_io import write_cloud_ply
+from dsq.cloud.io import write_cloud_ply
 from dsq.config import load_params
+from dsq.estimate.recognition import merge_small_parts
 from dsq.eval.iou import iou_dsqs_mesh
 from dsq.objects.mesh_io import LabelledMesh
-from dsq.recognition import merge_small_parts
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh
 from dsq.shape.primitive import primitives_from_json

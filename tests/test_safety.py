@@ -15,12 +15,12 @@ import torch
 import trimesh
 
 from dsq import cli
-from dsq.cloud_io import write_cloud_ply
+from dsq.cloud.io import write_cloud_ply
 from dsq.config import load_params
-from dsq.train.fitting import build_net as build_fit_net
+from dsq.nets.model_file import FORMAT_VERSION, ModelError, load_payload, save_model
+from dsq.nets.sdsfn import build_sdsfn
+from dsq.nets.segmentation import build_segmentation_net
 from dsq.train.fitting import members
-from dsq.train.models import FORMAT_VERSION, ModelError, load_payload, save_model
-from dsq.train.segmentation import build_net as build_seg_net
 from tests.conftest import ROOT, run_in
 
 
@@ -46,11 +46,11 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
     torch.manual_seed(0)
     seg_cfg = {**params["train_seg"], "input_points": params["shard"]["seg_points"],
                "upsample_noise": params["shard"]["upsample_noise"]}
-    save_model(folder / "seg.pt", "segmentation", seg_cfg, {"net": build_seg_net(seg_cfg).state_dict()},
+    save_model(folder / "seg.pt", "segmentation", seg_cfg, {"net": build_segmentation_net(seg_cfg).state_dict()},
                {"test_accuracy": np.float64(0.5), "per_class": {np.str_("box"): np.float32(0.5)}})
     fit_cfg = {**params["train_fit"], "members": members(params["train_fit"]),
                "input_points": params["shard"]["fit_points"], "upsample_noise": params["shard"]["upsample_noise"]}
-    states = {name: build_fit_net(fit_cfg, spec["bending"]).state_dict() for name, spec in fit_cfg["members"].items()}
+    states = {name: build_sdsfn(fit_cfg, spec["bending"]).state_dict() for name, spec in fit_cfg["members"].items()}
     save_model(folder / "fit.pt", "fitting", fit_cfg, states, {"test_iou_dsq_mean": np.float32(0.5)})
     return folder
 
@@ -260,7 +260,7 @@ def test_a_collinear_cloud_is_refused(models: Path, tmp_path: Path) -> None:
 
 
 def test_far_outliers_are_removed_and_counted(models: Path, cloud: Path, tmp_path: Path) -> None:
-    from dsq.cloud_io import read_cloud
+    from dsq.cloud.io import read_cloud
 
     points = read_cloud(cloud)
     rng = np.random.default_rng(1)

@@ -10,15 +10,15 @@ import numpy as np
 import trimesh
 
 from dsq.cli import SHIPPED_MODELS
-from dsq.cloud_io import write_cloud_ply
+from dsq.cloud.io import write_cloud_ply
 from dsq.config import load_params
+from dsq.estimate.recognition import Recogniser
 from dsq.eval.iou import iou_dsqs_mesh
+from dsq.nets.model_file import FORMAT_VERSION, load_payload
 from dsq.objects.mesh_io import LabelledMesh
-from dsq.recognition import Recogniser
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh
 from dsq.shape.primitive import primitives_from_json
-from dsq.train.models import FORMAT_VERSION, load_payload
 from tests.conftest import ROOT, run_in
 
 BOX = trimesh.creation.box((0.06, 0.08, 0.12))

@@ -24,7 +24,7 @@ from dsq.sim.trial import (
     trial_scene_config,
 )
 from dsq.sim.trial_log import TrialLogger, read_trial_log
-from dsq.sim.trial_objects import TrialObject
+from dsq.sim.trial_objects import TrialObject, TrialObjectError
 from tests.conftest import ROOT, run_in
 
 
@@ -151,7 +151,7 @@ def test_grasp_command_bad_input_gets_one_line(tmp_path: Path, args: list[str], 
 def test_grasp_command_plans_on_a_rendered_box(tiny_repo: Path, tmp_path: Path) -> None:
     import json
 
-    from dsq.cloud_io import write_cloud_ply
+    from dsq.cloud.io import write_cloud_ply
     from dsq.config import load_params
     from dsq.objects.mesh_io import LabelledMesh
     from dsq.render.settings import RenderSettings
@@ -196,7 +196,7 @@ def test_a_folder_of_meshes_becomes_a_trial_set(tmp_path: Path) -> None:
     hull_volume = ring.mesh.convex_hull.volume
     assert np.isclose(geometry.volume, ring.mesh.volume) and geometry.pieces_volume < 0.95 * hull_volume
     (folder / "open.ply").write_bytes(trimesh.Trimesh([[0, 0, 0], [10, 0, 0], [0, 10, 0]], [[0, 1, 2]]).export(file_type="ply"))
-    with pytest.raises(ValueError, match="open.ply: the mesh is not watertight"):
+    with pytest.raises(TrialObjectError, match="open.ply: the mesh is not watertight"):
         load_mesh_set(folder, scale=0.001)
-    with pytest.raises(ValueError, match="wrong scale"):
+    with pytest.raises(TrialObjectError, match="wrong scale"):
         load_mesh_set(tmp_path / "mine", scale=1.0)

@@ -10,15 +10,15 @@ import numpy as np
 import pytest
 import torch
 
+from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
 from dsq.config import load_params
+from dsq.estimate.visibility import VisibilityWeights, refine_union, view_evidence, visibility_terms
 from dsq.eval.iou import iou_dsqs
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import dsq_mesh
-from dsq.viewpoint import ViewpointError, check_viewpoint
-from dsq.visibility import VisibilityWeights, refine_union, view_evidence, visibility_terms
 from tests.conftest import ROOT, run_in
 
 CYLINDER = DSQ.from_named(a1=0.03, a2=0.03, a3=0.06, e1=0.1, e2=1.0)
@@ -118,7 +118,7 @@ def test_a_viewpoint_inside_the_cloud_gets_one_line(tmp_path: Path) -> None:
 
 
 def test_a_pcd_viewpoint_is_read(tmp_path: Path) -> None:
-    from dsq.cloud_io import pcd_viewpoint
+    from dsq.cloud.io import pcd_viewpoint
 
     header = ("# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH 1\nHEIGHT 1\n"
               "VIEWPOINT 0.1 0.2 0.3 1 0 0 0\nPOINTS 1\nDATA ascii\n0 0 1\n")

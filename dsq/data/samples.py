@@ -6,7 +6,7 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsq.data.canonical import apply_transform, canonical_frame
+from dsq.cloud.frames import apply_transform, canonical_frame
 from dsq.data.resample import resample
 from dsq.render.store import View
 from dsq.seeding import rng_for

@@ -29,6 +29,7 @@ from dsq.data.samples import (
     segmentation_sample,
 )
 from dsq.data.schema import fit_schema, fixed_array, identity_columns, points_array, seg_schema, shard_name
+from dsq.errors import DsqError
 from dsq.objects.primitives import FAMILIES
 from dsq.objects.splits import SPLIT_NAMES
 from dsq.render.store import read_views
@@ -38,7 +39,7 @@ from dsq.workers import process_pool
 FIELDS: list[Field] = params_schema.SHARD
 
 
-class ShardInputError(ValueError):
+class ShardInputError(DsqError):
     """A missing or malformed input (objects table, views); the message is one line."""
 
 

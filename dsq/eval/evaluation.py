@@ -9,9 +9,9 @@ method          table    what it does with the partial cloud of one view
 sdsfn           4.1      the whole cloud as one primitive → SDSFN (no segmentation)
 optim           4.1      the whole cloud → gradient-descent fit of the visible points
 sdsfn_refined   4.1      SDSFN's estimate → a few robust gradient steps on the visible points
-sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.visibility),
+sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.estimate.visibility),
                          with a bent-tube alternative where the points cover an arc
-                         (dsq.hypotheses)
+                         (dsq.estimate.hypotheses)
 optim_vis       4.1      gradient-descent fit with the free-space and silhouette terms added
 dsqnet          4.2      segmentation network → SDSFN per part (the recognition pipeline)
 dsqnet_vis      4.2      DSQNet's union → the same refinement and alternatives, all parts at once
@@ -41,15 +41,15 @@ import torch
 from dsq import params_schema
 from dsq.config import Field, validate
 from dsq.data.resample import resample
-from dsq.eval.icp import icp_fit
+from dsq.estimate.hypotheses import refine_with_hypotheses
+from dsq.estimate.icp import icp_fit
+from dsq.estimate.optimisation import fit_by_optimisation, fitting_loss_cm2, refine
+from dsq.estimate.visibility import fit_with_visibility, view_evidence
 from dsq.eval.iou import iou_dsqs_mesh
-from dsq.eval.optimisation import fit_by_optimisation, fitting_loss_cm2, refine
 from dsq.eval.samples import EvalSample
-from dsq.hypotheses import refine_with_hypotheses
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_to_json
-from dsq.visibility import fit_with_visibility, view_evidence
 from dsq.workers import run_in_workers
 
 #: Method → the thesis table it belongs to.
@@ -113,7 +113,7 @@ _STATE: dict[str, Any] = {}
 
 
 def _init_worker(models_dir: str, device: str, threads: int) -> None:
-    from dsq.recognition import Recogniser
+    from dsq.estimate.recognition import Recogniser
 
     torch.set_num_threads(threads)
     _STATE["recogniser"] = Recogniser.load(models_dir, device)
@@ -276,7 +276,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
     from dsq.eval.samples import test_samples
     from dsq.eval.thesis import load_thesis
     from dsq.hardware import describe
-    from dsq.train.models import load_payload
+    from dsq.nets.model_file import load_payload
 
     validate(params, FIELDS)
     cfg = params["evaluate"]
@@ -307,7 +307,7 @@ def evaluate(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_
     with atomic_dir(out_dir / "figures", "evaluate") as tmp:
         figures.iou_bars(summaries, thesis, tmp / "iou_bars.png")
         for name in summaries:
-            figures.gallery(samples, rows, name, tmp / f"gallery_{name}.png", cfg["gallery_per_class"])
+            figures.gallery(samples, rows, name, tmp / f"gallery_{name}.png", cfg["gallery_per_class"], root)
     metrics = {
         **tables.headline({**summaries, "external": external_summary}),
         "external_samples": len(external),

@@ -15,6 +15,7 @@ from pathlib import Path
 import numpy as np
 import trimesh
 
+from dsq.errors import DsqError
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
@@ -33,7 +34,7 @@ EXTERNAL_MESHES: tuple[str, ...] = (
 SIZE_RANGE = (0.08, 0.18)
 
 
-class ExternalMeshError(ValueError):
+class ExternalMeshError(DsqError):
     """An external mesh that is missing or not watertight; one line naming it."""
 
 

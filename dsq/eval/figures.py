@@ -1,5 +1,5 @@
 """The evaluation's figures: per-class IoU bars (ours beside the thesis's) and a gallery of
-partial cloud / ground truth / each method's estimate."""
+shaded estimates over the ground truth, with the observed points on top."""
 
 from __future__ import annotations
 
@@ -12,8 +12,8 @@ from dsq.atomic import save_png
 from dsq.eval.samples import EvalSample
 from dsq.eval.tables import TABLE_METHODS
 from dsq.eval.thesis import thesis_value
-from dsq.shape.primitive import DSQ, primitives_from_json
-from dsq.shape.surface import sample_surface
+from dsq.shape.primitive import primitives_from_json
+from dsq.visualise import dsqs_mesh, shade_mesh, view_direction
 
 #: Display names of the methods.
 LABELS = {"sdsfn": "SDSFN", "optim": "optimisation", "sdsfn_refined": "SDSFN + refinement",
@@ -67,18 +67,20 @@ def iou_bars(summaries: dict[str, list[dict[str, Any]]], thesis: dict[str, Any],
     save_png(fig, path)
 
 
-def _surface_of(dsqs: Sequence[DSQ], count: int) -> list[np.ndarray]:
-    rng = np.random.default_rng(0)
-    return [sample_surface(d, count, rng)[0] for d in dsqs]
-
-
+#: The methods a gallery shows, best first (the refinement-only row adds little to look at).
+GALLERY_METHODS = {"primitives": ("sdsfn_vis", "sdsfn", "optim_vis", "optim"),
+                   "objects": ("dsqnet_vis", "dsqnet", "icp")}
 def gallery(samples: Sequence[EvalSample], rows: Sequence[dict[str, Any]], table: str, path: Path,
-            per_class: int, surface_points: int = 500) -> None:
-    """One row per shown sample (the first ``per_class`` samples of each class in the table):
-    the partial cloud, the ground-truth parts, then each method's estimate with its IoU, all
-    from one viewpoint 60° round from the camera's, so both the seen and the unseen side show."""
+            per_class: int, root: Path = Path(".")) -> None:
+    """A grid of shaded renders: one column per shown sample (the first ``per_class`` of each
+    class in the table), one row per method of :data:`GALLERY_METHODS`. Each panel shows the
+    estimate (coloured) over the ground-truth mesh (translucent grey) and the observed points
+    (black), from a viewpoint 60° round from the camera's so that the unseen side shows, with
+    the sample's IoU in the corner."""
+    from dsq.objects.mesh_io import load_labelled_mesh
+
     plt = _pyplot()
-    methods = TABLE_METHODS[table]
+    methods = [m for m in GALLERY_METHODS.get(table, TABLE_METHODS[table])]
     by_key = {(r["sample_id"], r["method"]): r for r in rows if r["table"] == table}
     chosen: list[EvalSample] = []
     seen: dict[str, int] = {}
@@ -88,36 +90,41 @@ def gallery(samples: Sequence[EvalSample], rows: Sequence[dict[str, Any]], table
             seen[s.cls] = seen.get(s.cls, 0) + 1
     if not chosen:
         return
-    columns = 2 + len(methods)
-    fig = plt.figure(figsize=(2.4 * columns, 2.4 * len(chosen)))
+    size = 1.9
+    fig = plt.figure(figsize=(size * len(chosen) + 0.8, size * len(methods) + 0.5))
+    grid = fig.add_gridspec(len(methods), len(chosen), left=0.8 / (size * len(chosen) + 0.8), right=0.995,
+                            top=1 - 0.45 / (size * len(methods) + 0.5), bottom=0.005, wspace=0.02, hspace=0.04)
     colours = plt.get_cmap("tab10")
-    for i, s in enumerate(chosen):
-        shown = s.points[np.random.default_rng(0).permutation(len(s.points))[:1500]]
-        panels: list[tuple[str, list[np.ndarray] | None]] = [("partial cloud", None),
-                                                             ("ground truth", _surface_of(s.parts, surface_points))]
-        for m in methods:
-            r = by_key[(s.sample_id, m)]
-            panels.append((f"{LABELS[m]}\nIoU {r['iou']:.2f}", _surface_of(primitives_from_json(r["primitives"]), surface_points)))
-        everything = np.concatenate([shown] + (panels[1][1] or []))
-        centre = (everything.min(0) + everything.max(0)) / 2
-        half = (everything.max(0) - everything.min(0)).max() / 2 * 1.1
-        # Look from the camera's side: azimuth/elevation of the camera direction.
+    for j, s in enumerate(chosen):
+        truth = load_labelled_mesh(Path(root) / s.mesh)
+        shown = s.points[np.random.default_rng(0).permutation(len(s.points))[:600]]
+        lo, hi = truth.vertices.min(0), truth.vertices.max(0)
+        centre, half = (lo + hi) / 2, float((hi - lo).max()) / 2 * 1.15
         d = s.camera - centre
-        azim = float(np.degrees(np.arctan2(d[1], d[0])))
-        elev = float(np.degrees(np.arctan2(d[2], np.hypot(d[0], d[1]))))
-        for j, (title, surfaces) in enumerate(panels):
-            ax = fig.add_subplot(len(chosen), columns, i * columns + j + 1, projection="3d")
-            if surfaces is None:
-                ax.scatter(*shown.T, s=0.5, color="black")
-            else:
-                for k, surface in enumerate(surfaces):
-                    ax.scatter(*surface.T, s=1.0, alpha=0.8, color=colours(k % 10))
-                ax.scatter(*shown.T, s=0.3, color="black", alpha=0.25)
+        azim = float(np.degrees(np.arctan2(d[1], d[0]))) + 60.0
+        elev = float(np.degrees(np.arctan2(d[2], np.hypot(d[0], d[1])))) + 15.0
+        view = view_direction(elev, azim)
+        for i, m in enumerate(methods):
+            ax = fig.add_subplot(grid[i, j], projection="3d")
+            r = by_key.get((s.sample_id, m))
+            shade_mesh(ax, truth.vertices, truth.faces, np.array([0.6, 0.6, 0.6]), 0.18, view)
+            if r is not None:
+                estimate = primitives_from_json(r["primitives"])
+                if estimate:
+                    vertices, faces = dsqs_mesh(estimate)
+                    shade_mesh(ax, vertices, faces, np.asarray(colours(list(methods).index(m))), 0.75, view)
+                ax.text2D(0.03, 0.04, f"IoU {r['iou']:.2f}", transform=ax.transAxes, fontsize=10,
+                          fontweight="bold")
+            ax.scatter(*shown.T, s=0.6, color="black", alpha=0.6, depthshade=False)
             ax.set_xlim(centre[0] - half, centre[0] + half)
             ax.set_ylim(centre[1] - half, centre[1] + half)
             ax.set_zlim(centre[2] - half, centre[2] + half)
             ax.set_box_aspect((1, 1, 1))
-            ax.view_init(elev + 15.0, azim + 60.0)  # well off the camera axis, so the unseen side shows
+            ax.view_init(elev, azim)
             ax.set_axis_off()
-            ax.set_title(f"{s.cls}: {title}" if j == 0 else title, fontsize=7)
-    save_png(fig, path, dpi=80)
+            if i == 0:
+                ax.set_title(s.cls.replace("_", " "), fontsize=11)
+            if j == 0:
+                fig.text(0.004, 1 - (i + 0.5) / len(methods) * (1 - 0.45 / (size * len(methods) + 0.5)),
+                         LABELS[m].replace(" + ", "\n+ "), fontsize=10, va="center", rotation=90)
+    save_png(fig, path, dpi=72, tight=False)

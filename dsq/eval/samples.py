@@ -14,12 +14,13 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 
+from dsq.errors import DsqError
 from dsq.render.store import read_views
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_from_json
 
 
-class EvaluationInputError(ValueError):
+class EvaluationInputError(DsqError):
     """Missing or inconsistent inputs of stage ``evaluate`` (one-line message)."""
 
 

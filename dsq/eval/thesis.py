@@ -7,11 +7,13 @@ from typing import Any
 
 import yaml
 
+from dsq.errors import DsqError
+
 #: Our method names → the file's keys, per table.
 TABLE_KEYS = {"primitives": "table_4_1", "objects": "table_4_2"}
 
 
-class ThesisFileError(ValueError):
+class ThesisFileError(DsqError):
     """A malformed reference file (one-line message)."""
 
 

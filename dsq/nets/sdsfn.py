@@ -23,7 +23,7 @@ Bounding by smooth squashing:
 from __future__ import annotations
 
 import math
-from typing import Sequence
+from typing import Any, Sequence
 
 import torch
 import torch.nn.functional as F
@@ -77,6 +77,11 @@ class SDSFN(nn.Module):
         _, pooled = self.backbone(points / scale[:, None, None])
         raw = self.head(pooled)
         return decode(raw, scale, self.bending)
+
+
+def build_sdsfn(cfg: dict[str, Any], bending: bool) -> SDSFN:
+    """One SDSFN as described by a ``train_fit`` section (or a model file's config)."""
+    return SDSFN(cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], bending=bending)
 
 
 def decode(raw: torch.Tensor, scale: torch.Tensor, bending: bool = True) -> tuple[torch.Tensor, torch.Tensor]:

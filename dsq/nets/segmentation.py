@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Sequence
+from typing import Any, Sequence
 
 import torch
 from torch import nn
@@ -38,3 +38,8 @@ class SegmentationNet(nn.Module):
         per_point, pooled = self.backbone(points)
         first = self.point_in(per_point) + self.global_in(pooled).unsqueeze(1)  # (B, N, H)
         return self.head(first.transpose(1, 2)).transpose(1, 2)
+
+
+def build_segmentation_net(cfg: dict[str, Any]) -> SegmentationNet:
+    """The network described by a ``train_seg`` section (or a model file's config)."""
+    return SegmentationNet(cfg["max_parts"], cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], cfg["dropout"])

@@ -17,6 +17,7 @@ import manifold3d as mf
 import numpy as np
 import trimesh
 
+from dsq.errors import DsqError
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.objects.primitives import PlacedPart, grip_width, primitive_dsq, primitive_manifold
 from dsq.shape.primitive import DSQ
@@ -32,7 +33,7 @@ MAX_GRIP_WIDTH = 0.07
 MIN_VISIBLE_FRACTION = 0.05
 
 
-class AssemblyError(ValueError):
+class AssemblyError(DsqError):
     """The object breaks a rule (not watertight, too big, not graspable, …): regenerate."""
 
 

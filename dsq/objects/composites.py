@@ -14,6 +14,7 @@ from typing import Callable
 
 import numpy as np
 
+from dsq.errors import DsqError
 from dsq.objects.primitives import PlacedPart, Primitive, uniform
 
 #: How far (m) a part reaches into the part it is attached to.
@@ -73,7 +74,7 @@ MIN_TUBE_RADIUS = 0.005
 SHACKLE_CLEARANCE = 0.0015
 
 
-class BuildError(ValueError):
+class BuildError(DsqError):
     """The drawn dimensions do not make a valid object of the class (regenerate)."""
 
 

@@ -27,6 +27,7 @@ import pyarrow.parquet as pq
 from dsq import params_schema
 from dsq.atomic import atomic_dir, atomic_file, check_output_dir
 from dsq.config import Field, ParamError, lookup, validate
+from dsq.errors import DsqError
 from dsq.objects.assembly import AssemblyError, SynthObject, assemble
 from dsq.objects.composites import COMPOSITE_BUILDERS, BuildError
 from dsq.objects.mesh_io import save_labelled_mesh
@@ -42,7 +43,7 @@ CLASSES: tuple[str, ...] = FAMILIES + tuple(COMPOSITE_BUILDERS)
 FIELDS: list[Field] = params_schema.SYNTH
 
 
-class SynthError(RuntimeError):
+class SynthError(DsqError):
     """An object could not be generated within the regeneration budget."""
 
 

@@ -20,6 +20,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dsq.atomic import atomic_dir, check_output_dir
+from dsq.errors import DsqError
 from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.render.camera import camera_poses
 from dsq.render.noise import model_description, noisy_depth
@@ -50,7 +51,7 @@ OBJECT_COLUMNS = ("object_id", "class", "mesh")
 _SAFE_ID = re.compile(r"^[A-Za-z0-9][A-Za-z0-9_.\-]*$")
 
 
-class RenderInputError(ValueError):
+class RenderInputError(DsqError):
     """A bad input file (objects table or mesh); its message is one line."""
 
 

@@ -40,3 +40,61 @@ def success_bars(rows: Sequence[dict[str, Any]], methods: Sequence[str], path: P
     ax.grid(axis="y", alpha=0.3)
     ax.legend(fontsize=8, ncol=len(methods), loc="lower left")
     save_png(fig, path)
+
+
+def pick_trial(rows: Sequence[dict[str, Any]], method: str = "sdsfn",
+               prefer: Sequence[str] = ("mug", "hammer", "padlock")) -> dict[str, Any] | None:
+    """The trial row to draw: the first successful ``method`` trial of the first object in
+    ``prefer`` that has one, else of any object; None when ``method`` never succeeded."""
+    wins = [r for r in rows if r["method"] == method and r["success"]]
+    for name in prefer:
+        for r in wins:
+            if r["object"] == name:
+                return r
+    return wins[0] if wins else None
+
+
+def trial_figure(log: Any, path: Path, title: str) -> None:
+    """One trial at the moment of the grasp: the observed cloud (black), the estimated DSQs
+    (blue) and the Panda hand at the chosen grasp, opened to its planned width (orange), from
+    two viewpoints. ``log`` is a :class:`dsq.sim.trial_log.TrialLog`."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+    from scipy.spatial import ConvexHull
+
+    from dsq.grasp.hand import grasp_openings, load_panda_hand
+    from dsq.visualise import dsqs_mesh, shade_mesh, view_direction
+
+    chosen = log.grasps.get("chosen")
+    if chosen is None:
+        raise ValueError("trial_figure needs a trial with a chosen grasp")
+    hand = load_panda_hand()
+    pose = np.asarray(chosen["pose"], dtype=np.float64)
+    links = hand.link_vertices(pose[None], grasp_openings(np.array([chosen["width"]]), hand))
+    hulls = [(v[0], ConvexHull(v[0]).simplices) for v in links]
+    estimate = dsqs_mesh(log.primitives) if log.primitives else None
+    cloud = np.asarray(log.cloud, dtype=np.float64)
+    shown = cloud[np.random.default_rng(0).permutation(len(cloud))[:2500]]
+    everything = np.concatenate([shown, *(v for v, _ in hulls)])
+    centre = (everything.min(0) + everything.max(0)) / 2
+    half = float((everything.max(0) - everything.min(0)).max()) / 2 * 1.05
+    fig = plt.figure(figsize=(10, 5))
+    for k, (elev, azim) in enumerate(((30.0, -50.0), (15.0, 40.0))):
+        ax = fig.add_subplot(1, 2, k + 1, projection="3d")
+        view = view_direction(elev, azim)
+        if estimate is not None:
+            shade_mesh(ax, *estimate, np.array([0.25, 0.45, 0.8]), 0.7, view)
+        for vertices, faces in hulls:
+            shade_mesh(ax, vertices, faces, np.array([0.95, 0.55, 0.15]), 0.9, view)
+        ax.scatter(*shown.T, s=0.8, color="black", alpha=0.7, depthshade=False)
+        ax.set_xlim(centre[0] - half, centre[0] + half)
+        ax.set_ylim(centre[1] - half, centre[1] + half)
+        ax.set_zlim(centre[2] - half, centre[2] + half)
+        ax.set_box_aspect((1, 1, 1))
+        ax.view_init(elev, azim)
+        ax.set_axis_off()
+    fig.suptitle(title + "\nblack: observed cloud · blue: estimated DSQs · orange: Panda hand at the chosen grasp",
+                 fontsize=10)
+    save_png(fig, path, dpi=80)

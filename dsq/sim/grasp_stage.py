@@ -63,7 +63,7 @@ def _init_worker(models_dir: str, threads: int) -> None:
 
 def _recogniser() -> Any:
     if _STATE["recogniser"] is None:
-        from dsq.recognition import Recogniser
+        from dsq.estimate.recognition import Recogniser
 
         _STATE["recogniser"] = Recogniser.load(_STATE["models_dir"], "cpu")
     return _STATE["recogniser"]
@@ -82,7 +82,7 @@ def _estimator(method: str, optim_iterations: int) -> Any:
     import torch
 
     from dsq.data.resample import resample
-    from dsq.eval.optimisation import fit_by_optimisation
+    from dsq.estimate.optimisation import fit_by_optimisation
 
     def sdsfn(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray, viewpoint: np.ndarray) -> list:
         with torch.no_grad():
@@ -223,9 +223,10 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
     from dsq.atomic import atomic_dir, atomic_file, check_output_dir, write_json
     from dsq.eval.tables import write_csv
     from dsq.hardware import describe
-    from dsq.sim.grasp_figures import success_bars
+    from dsq.nets.model_file import load_payload
+    from dsq.sim.grasp_figures import pick_trial, success_bars, trial_figure
+    from dsq.sim.trial_log import read_trial_log
     from dsq.sim.trial_objects import load_mesh_set, match_thesis_objects
-    from dsq.train.models import load_payload
 
     validate(params, FIELDS)
     cfg = params["grasp"]
@@ -251,6 +252,10 @@ def run_grasp_stage(params: dict[str, Any], objects_dir: Path, models_dir: Path,
     write_csv(per_object, out_dir / "summary.csv")
     write_csv(failures, out_dir / "failures.csv")
     success_bars(per_object, cfg["methods"], out_dir / "success.png")
+    shown = pick_trial(rows)
+    if shown is not None:
+        trial_figure(read_trial_log(shown["log"]), out_dir / "trial.png",
+                     f"{shown['object']} ({shown['method']}), trial {shown['trial_id']}")
     metrics = {
         "methods": headline,
         "objects": {o.name: {"class": o.cls, "stand_in": o.source, "extents_m": [round(float(v), 4) for v in o.extents]}

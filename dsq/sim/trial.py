@@ -38,7 +38,7 @@ from typing import Any, Callable, Sequence
 import mujoco
 import numpy as np
 
-from dsq.data.canonical import invert_transform
+from dsq.cloud.frames import invert_transform
 from dsq.grasp.selection import Grasp, plan_grasps
 from dsq.shape.primitive import DSQ
 from dsq.sim import motion, panda

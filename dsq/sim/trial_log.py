@@ -52,6 +52,7 @@ from scipy.spatial.transform import Rotation
 
 import dsq
 from dsq.atomic import atomic_file
+from dsq.errors import DsqError
 from dsq.shape.primitive import DSQ
 
 #: Identifies a dsq trial log; stored as ``format`` in ``/trial/metadata``.
@@ -81,7 +82,7 @@ RESERVED_METADATA: tuple[str, ...] = ("format", "versions")
 _VERSIONED_PACKAGES: tuple[str, ...] = ("numpy", "torch", "mujoco", "open3d", "mcap", "zstandard")
 
 
-class TrialLogError(ValueError):
+class TrialLogError(DsqError):
     """A trial log that cannot be written or read; the message is one line."""
 
 
@@ -818,7 +819,7 @@ def _one_line(text: str, limit: int = 200) -> str:
 def read_trial_log(path: str | Path) -> TrialLog:
     """Read a trial log written by :class:`TrialLogger`.
 
-    Raises :class:`TrialLogError` (a ``ValueError``) with a one-line message when the file is
+    Raises :class:`TrialLogError` (a :class:`~dsq.errors.DsqError`) with a one-line message when the file is
     missing, is not a readable MCAP file (truncated, corrupt: chunk CRCs are checked), or is
     not a dsq trial log.
     """

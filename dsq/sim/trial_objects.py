@@ -20,6 +20,7 @@ import numpy as np
 import pyarrow.parquet as pq
 import trimesh
 
+from dsq.errors import DsqError
 from dsq.objects.mesh_io import load_labelled_mesh
 from dsq.shape.primitive import DSQ, primitives_from_json
 
@@ -40,6 +41,10 @@ THESIS_OBJECTS: dict[str, tuple[str, tuple[float, float, float]]] = {
     "mug": ("mug", (0.08, 0.10, 0.11)),
     "padlock": ("padlock", (0.03, 0.05, 0.08)),
 }
+
+
+class TrialObjectError(DsqError):
+    """A trial object or mesh set that cannot be used (one line naming it)."""
 
 
 @dataclass
@@ -66,17 +71,17 @@ def _extents(mesh: trimesh.Trimesh) -> np.ndarray:
 def match_thesis_objects(objects_dir: Path, root: Path = Path("."), names: Sequence[str] | None = None
                          ) -> list[TrialObject]:
     """The stand-in of each Table 4.3 object (all of :data:`THESIS_OBJECTS` by default), from
-    ``objects_dir/objects.parquet``; ``ValueError`` when a class has no synthesized object."""
+    ``objects_dir/objects.parquet``; :class:`TrialObjectError` when a class has no synthesized object."""
     rows = pq.read_table(Path(objects_dir) / "objects.parquet",
                          columns=["object_id", "class", "split", "parts", "mesh"]).to_pylist()
     chosen = []
     for name in names or list(THESIS_OBJECTS):
         if name not in THESIS_OBJECTS:
-            raise ValueError(f"unknown trial object {name!r}; known: {', '.join(THESIS_OBJECTS)}")
+            raise TrialObjectError(f"unknown trial object {name!r}; known: {', '.join(THESIS_OBJECTS)}")
         cls, reference = THESIS_OBJECTS[name]
         candidates = [r for r in rows if r["class"] == cls]
         if not candidates:
-            raise ValueError(f"no synthesized object of class {cls!r} to stand in for {name!r}")
+            raise TrialObjectError(f"no synthesized object of class {cls!r} to stand in for {name!r}")
         pool = [r for r in candidates if r["split"] == "test"] or candidates
         meshes = {r["object_id"]: load_labelled_mesh(root / r["mesh"]).to_trimesh() for r in pool}
         misfit = [float(np.linalg.norm(np.log(_extents(meshes[r["object_id"]]) / np.asarray(reference))))
@@ -110,26 +115,26 @@ def load_mesh_set(folder: Path, scale: float = 1.0, name: str | None = None, thr
                   max_hulls: int = 16) -> list[TrialObject]:
     """Every OBJ / STL / PLY mesh in ``folder`` (sorted by file name) as a trial object of
     set ``name`` (default: the folder's name): scaled by ``scale`` (to metres), centred on
-    its bounding box, collision shapes by :func:`convex_pieces`. ``ValueError`` naming the
+    its bounding box, collision shapes by :func:`convex_pieces`. :class:`TrialObjectError` naming the
     file when a mesh cannot be read, is not watertight, or is not 5 mm – 30 cm across."""
     folder = Path(folder)
     if not folder.is_dir():
-        raise ValueError(f"mesh set folder not found: {folder}")
+        raise TrialObjectError(f"mesh set folder not found: {folder}")
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
     if not files:
-        raise ValueError(f"no {'/'.join(s[1:] for s in MESH_SUFFIXES)} meshes in {folder}")
+        raise TrialObjectError(f"no {'/'.join(s[1:] for s in MESH_SUFFIXES)} meshes in {folder}")
     objects = []
     for path in files:
         try:
             mesh = trimesh.load(path, force="mesh")
         except Exception as exc:  # trimesh raises many kinds; one line is what users need
-            raise ValueError(f"{path}: cannot read mesh ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
+            raise TrialObjectError(f"{path}: cannot read mesh ({str(exc).splitlines()[0] if str(exc) else type(exc).__name__})") from None
         mesh = trimesh.Trimesh(np.asarray(mesh.vertices, dtype=np.float64) * scale, np.asarray(mesh.faces))
         if not mesh.is_watertight:
-            raise ValueError(f"{path}: the mesh is not watertight (a trial needs a solid with a volume)")
+            raise TrialObjectError(f"{path}: the mesh is not watertight (a trial needs a solid with a volume)")
         size = float(np.ptp(mesh.vertices, axis=0).max())
         if not 0.005 <= size <= 0.3:
-            raise ValueError(f"{path}: {size:.3g} m across after scale {scale:g}; expected 0.005-0.3 m (wrong scale?)")
+            raise TrialObjectError(f"{path}: {size:.3g} m across after scale {scale:g}; expected 0.005-0.3 m (wrong scale?)")
         mesh.apply_translation(-0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)))
         objects.append(TrialObject(path.stem, "user", name or folder.name, [], mesh, path.name, _extents(mesh),
                                    convex_pieces(mesh, threshold, max_hulls)))

@@ -11,7 +11,12 @@ import numpy as np
 import torch
 
 from dsq.data.schema import column_fixed, column_points, read_split
+from dsq.errors import DsqError
 from dsq.shape.primitive import DSQ
+
+
+class TrainingInputError(DsqError):
+    """Training data that does not fit the params (one line)."""
 
 
 @dataclass

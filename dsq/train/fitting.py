@@ -25,19 +25,27 @@ import pyarrow.parquet as pq
 import torch
 
 from dsq import params_schema
+from dsq.cloud.frames import invert_transform
 from dsq.config import Field, validate
-from dsq.data.canonical import invert_transform
 from dsq.eval.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
+from dsq.nets.device import select_device
 from dsq.nets.fit_loss import fit_loss, surface_radial_distance
-from dsq.nets.sdsfn import SDSFN
+from dsq.nets.model_file import save_model
+from dsq.nets.sdsfn import SDSFN, build_sdsfn
 from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.objects.primitives import FAMILIES
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
-from dsq.train.datasets import FitData, balanced_weights, epoch_batches, fingerprint, load_fit
+from dsq.train.datasets import (
+    FitData,
+    TrainingInputError,
+    balanced_weights,
+    epoch_batches,
+    fingerprint,
+    load_fit,
+)
 from dsq.train.loop import LoopConfig, run_epochs, write_curves
-from dsq.train.models import save_model
-from dsq.train.runtime import configure_threads, seed_everything, select_device
+from dsq.train.runtime import configure_threads, seed_everything
 
 BENT = ("truncated_torus",)
 
@@ -50,11 +58,6 @@ def members(cfg: dict[str, Any]) -> dict[str, dict[str, Any]]:
         return {"all": {"bending": True, "labels": None}}
     straight = [f for f in FAMILIES if f not in BENT]
     return {"straight": {"bending": False, "labels": straight}, "bent": {"bending": True, "labels": list(BENT)}}
-
-
-def build_net(cfg: dict[str, Any], bending: bool) -> SDSFN:
-    """One SDSFN as described by a ``train_fit`` section."""
-    return SDSFN(cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], bending=bending)
 
 
 def scale_augment(data: FitData, idx: np.ndarray, rng: np.random.Generator, spread: float
@@ -117,8 +120,8 @@ def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int
         train = train.subset(np.isin(train.primitive, spec["labels"]))
         val = val.subset(np.isin(val.primitive, spec["labels"]))
     if len(train) < 2 or len(val) < 1:
-        raise ValueError(f"train_fit: member '{name}' has {len(train)} training / {len(val)} validation samples")
-    net = build_net(cfg, spec["bending"]).to(device)
+        raise TrainingInputError(f"train_fit: member '{name}' has {len(train)} training / {len(val)} validation samples")
+    net = build_sdsfn(cfg, spec["bending"]).to(device)
     optimiser = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=cfg["epochs"])
     weights = balanced_weights(train.primitive) if cfg["balance"] else None

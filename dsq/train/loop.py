@@ -21,7 +21,7 @@ from torch import nn
 from tqdm import tqdm
 
 from dsq.atomic import atomic_file
-from dsq.train.models import ModelError, safe_load, to_plain
+from dsq.nets.model_file import ModelError, safe_load, to_plain
 
 
 @dataclass

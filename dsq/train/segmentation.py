@@ -16,20 +16,16 @@ import torch
 
 from dsq import params_schema
 from dsq.config import Field, validate
+from dsq.nets.device import select_device
 from dsq.nets.matching import matched_accuracy, matched_cross_entropy
-from dsq.nets.segmentation import SegmentationNet
+from dsq.nets.model_file import save_model
+from dsq.nets.segmentation import SegmentationNet, build_segmentation_net
 from dsq.seeding import rng_for
-from dsq.train.datasets import SegData, epoch_batches, fingerprint, load_seg
+from dsq.train.datasets import SegData, TrainingInputError, epoch_batches, fingerprint, load_seg
 from dsq.train.loop import LoopConfig, run_epochs, write_curves
-from dsq.train.models import save_model
-from dsq.train.runtime import configure_threads, seed_everything, select_device
+from dsq.train.runtime import configure_threads, seed_everything
 
 FIELDS: list[Field] = params_schema.TRAIN_SEG
-
-
-def build_net(cfg: dict[str, Any]) -> SegmentationNet:
-    """The network described by a ``train_seg`` section."""
-    return SegmentationNet(cfg["max_parts"], cfg["widths"], cfg["k"], cfg["embedding"], cfg["head"], cfg["dropout"])
 
 
 def augment(points: torch.Tensor, rng: np.random.Generator, scale: float, jitter: float) -> torch.Tensor:
@@ -66,8 +62,8 @@ def train_segmentation(params: dict[str, Any], shards: Path, model_path: Path, r
     device = select_device(cfg["device"])
     train, val, test = (load_seg(shards / "seg", s) for s in ("train", "val", "test"))
     if int(train.labels.max()) >= cfg["max_parts"]:
-        raise ValueError(f"train_seg.max_parts = {cfg['max_parts']} but the data has {int(train.labels.max()) + 1} parts")
-    net = build_net(cfg).to(device)
+        raise TrainingInputError(f"train_seg.max_parts = {cfg['max_parts']} but the data has {int(train.labels.max()) + 1} parts")
+    net = build_segmentation_net(cfg).to(device)
     optimiser = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
     scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=cfg["epochs"])
 

@@ -17,7 +17,7 @@ second kind. Four terms, each scale-free (distances divided by the cloud's RMS r
 - **prior**: squared distance, in the network's normalised output space, to the start.
 
 :func:`refine_union` descends on all four with Adam, all parts of a union at once
-(:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.hypotheses`);
+(:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.estimate.hypotheses`);
 :func:`fit_with_visibility` is the optimisation baseline (several starts, one batch) with the
 visibility terms added. Everything is deterministic: the samples are drawn by a generator
 seeded with 0, and the descent has no randomness.
@@ -32,12 +32,12 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from dsq.data.canonical import apply_transform, canonical_frame, invert_transform
+from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
+from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
 from dsq.nets.sdsfn import decode, encode
 from dsq.shape.deformation import deform, undeform
 from dsq.shape.implicit import from_canonical, radial_distance, surface_radius, to_canonical
 from dsq.shape.primitive import DSQ
-from dsq.viewpoint import ViewpointError, check_viewpoint
 
 __all__ = [
     "ViewpointError",
@@ -302,9 +302,9 @@ def fit_with_visibility(evidence: ViewEvidence, starts: int = 6, iterations: int
                         weights: VisibilityWeights = VisibilityWeights(prior=0.0), label: str = "optim_vis"
                         ) -> DSQ:
     """The optimisation baseline with the visibility terms: one DSQ fitted from ``starts``
-    initial guesses (:func:`dsq.eval.optimisation.start_guesses`, one batch), the best final
+    initial guesses (:func:`dsq.estimate.optimisation.start_guesses`, one batch), the best final
     loss kept; returned in the input frame."""
-    from dsq.eval.optimisation import start_guesses
+    from dsq.estimate.optimisation import start_guesses
 
     params0, poses0 = start_guesses(evidence.observed.double().numpy(), starts)
     scale = torch.full((starts,), evidence.scale, dtype=torch.float64)

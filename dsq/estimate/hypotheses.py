@@ -13,7 +13,7 @@ the tube's centre line is moved away from the camera by one tube radius.
 
 :func:`refine_with_hypotheses` refines the network's union and, for every part whose points look
 like an arc, the union with that part replaced by its tube, all in one batch
-(:func:`dsq.visibility.refine_runs`). A part takes the tube only where that run's data terms
+(:func:`dsq.estimate.visibility.refine_runs`). A part takes the tube only where that run's data terms
 (surface, free space, silhouette) come out lower than those of the network's run. The prior
 is left out of this comparison because each run is anchored to its own start.
 """
@@ -24,8 +24,8 @@ from typing import Sequence
 
 import numpy as np
 
+from dsq.estimate.visibility import VisibilityWeights, refine_runs, view_evidence
 from dsq.shape.primitive import DSQ
-from dsq.visibility import VisibilityWeights, refine_runs, view_evidence
 
 __all__ = ["ArcFit", "fit_arc", "tube_hypothesis", "refine_with_hypotheses"]
 
@@ -127,7 +127,7 @@ def refine_with_hypotheses(points: np.ndarray, labels: np.ndarray, dsqs: Sequenc
     """Refine ``dsqs`` (one per label of ``labels`` (n,), in sorted label order, in the frame of
     ``points`` (n, 3)) against the view from ``viewpoint`` (3,), with a tube hypothesis tried for
     every part whose points cover an arc (``tubes=False``: the network's union alone, as
-    :func:`dsq.visibility.refine_union`). Labels and scores are kept."""
+    :func:`dsq.estimate.visibility.refine_union`). Labels and scores are kept."""
     dsqs = list(dsqs)
     if not dsqs:
         return []

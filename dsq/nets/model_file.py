@@ -15,6 +15,7 @@ import numpy as np
 import torch
 
 from dsq.atomic import atomic_file
+from dsq.errors import DsqError
 
 #: 2: tensors and plain values only (format 1 pickled NumPy scalars and needed unpickling).
 FORMAT_VERSION = 2
@@ -22,7 +23,7 @@ FORMAT_VERSION = 2
 RETRAIN_HINT = "retrain it with `dvc repro train_seg train_fit`"
 
 
-class ModelError(ValueError):
+class ModelError(DsqError):
     """A model or checkpoint file that cannot be used; the message is one line naming it."""
 
 

@@ -1,7 +1,7 @@
 """Point clouds from users' files: reading PLY, PCD, XYZ and NPY, removing outliers, and
 rejecting bad input.
 
-Every failure is a :class:`CloudError` (a ``ValueError``) whose message is one line that
+Every failure is a :class:`CloudError` (a :class:`~dsq.errors.DsqError`) whose message is one line that
 names the file and the problem, so a command can print it and exit non-zero (DESIGN.md §6).
 :func:`load_cloud` = :func:`read_cloud` → basic checks → optionally :func:`remove_outliers`
 → :func:`validate_cloud` (extent, points on a line); :func:`prepare_cloud` does the same on
@@ -25,12 +25,13 @@ from pathlib import Path
 import numpy as np
 
 from dsq.atomic import atomic_file
+from dsq.errors import DsqError
 
 #: Supported file extensions (lower case), in the order error messages list them.
 SUPPORTED_EXTENSIONS: tuple[str, ...] = (".ply", ".pcd", ".xyz", ".npy")
 
 
-class CloudError(ValueError):
+class CloudError(DsqError):
     """A point cloud that cannot be used; the message is one line naming file and problem."""
 
 

@@ -25,7 +25,7 @@ from typing import Sequence
 import numpy as np
 import torch
 
-from dsq.data.canonical import apply_transform, canonical_frame, invert_transform
+from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.nets.fit_loss import surface_radial_distance
 from dsq.nets.sdsfn import A_MAX, A_MIN, decode, encode
 from dsq.shape.primitive import DSQ

@@ -48,7 +48,7 @@ from typing import Iterator
 import numpy as np
 import open3d as o3d
 
-from dsq.data.canonical import apply_transform, canonical_frame, invert_transform
+from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.objects.primitives import FAMILIES, Primitive, dsq_params
 from dsq.shape.primitive import DSQ, PARAM_NAMES
 from dsq.shape.surface import sample_surface

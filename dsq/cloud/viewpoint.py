@@ -7,10 +7,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from dsq.errors import DsqError
+
 __all__ = ["ViewpointError", "check_viewpoint"]
 
 
-class ViewpointError(ValueError):
+class ViewpointError(DsqError):
     """A viewpoint that cannot have seen the cloud (malformed, or inside it); one line."""
 
 

@@ -6,7 +6,7 @@ into the part of their nearest well-seen neighbours; every DSQ carries a fitting
 mean radial distance (m) of its observed points.
 
 Given the viewpoint the cloud was seen from, the union is then refined by
-:func:`dsq.hypotheses.refine_with_hypotheses`: the observed points on the surface, and the space
+:func:`dsq.estimate.hypotheses.refine_with_hypotheses`: the observed points on the surface, and the space
 in front of them and around the silhouette left empty (``refine_steps`` Adam steps; 0 switches
 it off), with a bent-tube alternative tried for every part whose points cover an arc.
 """
@@ -20,17 +20,15 @@ import numpy as np
 import torch
 from scipy.spatial import cKDTree
 
-from dsq.data.canonical import apply_transform, invert_transform
+from dsq.cloud.frames import apply_transform, invert_transform
 from dsq.data.samples import canonicalise
+from dsq.nets.device import select_device
 from dsq.nets.fit_loss import surface_radial_distance
-from dsq.nets.sdsfn import SDSFN
-from dsq.nets.segmentation import SegmentationNet
+from dsq.nets.model_file import ModelError, load_payload, load_weights
+from dsq.nets.sdsfn import SDSFN, build_sdsfn
+from dsq.nets.segmentation import SegmentationNet, build_segmentation_net
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
-from dsq.train.fitting import build_net as build_fit_net
-from dsq.train.models import ModelError, load_payload, load_weights
-from dsq.train.runtime import select_device
-from dsq.train.segmentation import build_net as build_seg_net
 
 
 @dataclass
@@ -47,7 +45,7 @@ class Recogniser:
     min_part_points: int = 30
     #: Adam steps of the visibility-consistent refinement when a viewpoint is given (0: none).
     refine_steps: int = 20
-    #: Try a bent-tube hypothesis for parts whose points cover an arc (:mod:`dsq.hypotheses`).
+    #: Try a bent-tube hypothesis for parts whose points cover an arc (:mod:`dsq.estimate.hypotheses`).
     tube_hypotheses: bool = True
 
     @classmethod
@@ -59,10 +57,10 @@ class Recogniser:
         seg_payload = load_payload(seg_path, "segmentation")
         fit_payload = load_payload(fit_path, "fitting")
         try:
-            seg = build_seg_net(seg_payload["config"])
+            seg = build_segmentation_net(seg_payload["config"])
             seg_points = int(seg_payload["config"]["input_points"])
             fit_config = fit_payload["config"]
-            members = {name: build_fit_net(fit_config, spec["bending"]) for name, spec in fit_config["members"].items()}
+            members = {name: build_sdsfn(fit_config, spec["bending"]) for name, spec in fit_config["members"].items()}
             fit_points, noise = int(fit_config["input_points"]), float(fit_config["upsample_noise"])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ModelError(f"{models_dir}: model config is incomplete or malformed ({type(exc).__name__}: {exc})") from None
@@ -116,7 +114,7 @@ class Recogniser:
     def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray) -> list[DSQ]:
         """``dsqs`` (one per label of ``labels`` (n,), sorted) refined against the view of
         ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points."""
-        from dsq.hypotheses import refine_with_hypotheses
+        from dsq.estimate.hypotheses import refine_with_hypotheses
 
         refined = refine_with_hypotheses(points, labels, dsqs, viewpoint, self.refine_steps,
                                          tubes=self.tube_hypotheses)
