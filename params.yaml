@@ -73,7 +73,7 @@ evaluate:
   external: {views_per_mesh: 2}
   icp: {values: 5, refine_top: 32, points: 256, template_points: 2000, max_distance: 0.1,
         fitness_distance: 0.03, iterations: 30}
-  gallery_per_class: 2
+  gallery_per_class: 1
 
 grasp:
   objects: [snack_box, cube, spam, pringles, baseball, tennis_ball, apple, bottle, screwdriver, hammer, dumbbell,
