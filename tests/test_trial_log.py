@@ -311,14 +311,14 @@ def test_bad_input_is_refused_without_leaving_a_file(tmp_path: Path) -> None:
 
 
 def _one_line_error(path: Path) -> str:
-    with pytest.raises(ValueError) as info:
+    with pytest.raises(TrialLogError) as info:
         read_trial_log(path)
     text = str(info.value)
     assert "\n" not in text and str(path) in text
     return text
 
 
-def test_bad_files_give_one_line_value_errors(tmp_path: Path, written: tuple[Path, dict[str, Any]]) -> None:
+def test_bad_files_give_one_line_errors(tmp_path: Path, written: tuple[Path, dict[str, Any]]) -> None:
     path, _ = written
     data = path.read_bytes()
     assert "not found" in _one_line_error(tmp_path / "missing.mcap")
