@@ -93,6 +93,16 @@ def test_save_model_refuses_what_weights_only_cannot_load(tmp_path: Path) -> Non
     assert not (tmp_path / "m.pt").exists()
 
 
+def test_the_same_weights_give_the_same_bytes_whatever_the_file_name(tmp_path: Path) -> None:
+    # DVC hashes model files: a retrained, identical model must not look changed.
+    torch.manual_seed(0)
+    states = {"net": torch.nn.Linear(3, 2).state_dict()}
+    save_model(tmp_path / "a.pt", "fitting", {"widths": [1]}, states, {"iou": 0.5})
+    save_model(tmp_path / "other-name.pt", "fitting", {"widths": [1]}, states, {"iou": 0.5})
+    assert (tmp_path / "a.pt").read_bytes() == (tmp_path / "other-name.pt").read_bytes()
+    assert load_payload(tmp_path / "a.pt", "fitting")["metrics"] == {"iou": 0.5}
+
+
 def test_a_model_file_that_runs_code_is_refused_and_nothing_runs(models: Path, cloud: Path, tmp_path: Path) -> None:
     hostile = _copy_models(models, tmp_path / "hostile")
     marker = tmp_path / "pwned"

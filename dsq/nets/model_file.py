@@ -8,6 +8,7 @@ of the wrong shape) is refused with one :class:`ModelError` line naming the file
 
 from __future__ import annotations
 
+import io
 from pathlib import Path
 from typing import Any
 
@@ -53,8 +54,17 @@ def save_model(path: Path, kind: str, config: dict[str, Any], states: dict[str, 
         "states": {name: {k: v.detach().cpu() for k, v in s.items()} for name, s in states.items()},
         "metrics": to_plain(metrics, "metrics"),
     }
+    write_tensors(payload, path)
+
+
+def write_tensors(payload: Any, path: Path) -> None:
+    """``torch.save`` of ``payload`` to ``path``, atomically and byte-for-byte reproducibly:
+    saved to a path, torch names the archive's top folder after the file, which here is a
+    temporary name, so the same weights would give different bytes (and DVC hashes) each run."""
+    buffer = io.BytesIO()
+    torch.save(payload, buffer)
     with atomic_file(path) as tmp:
-        torch.save(payload, tmp)
+        tmp.write_bytes(buffer.getvalue())
 
 
 def safe_load(path: Path, what: str = "model file") -> Any:

@@ -21,7 +21,7 @@ from torch import nn
 from tqdm import tqdm
 
 from dsq.atomic import atomic_file
-from dsq.nets.model_file import ModelError, safe_load, to_plain
+from dsq.nets.model_file import ModelError, safe_load, to_plain, write_tensors
 
 
 @dataclass
@@ -107,14 +107,13 @@ def run_epochs(
               + ", ".join(f"{k} {v:.4f}" for k, v in row.items() if k != "epoch")
               + (" *" if improved else ""), flush=True)
         if config.checkpoint is not None:
-            with atomic_file(config.checkpoint) as tmp:
-                torch.save({
-                    "fingerprint": fingerprint, "epoch": epoch, "model": model.state_dict(),
-                    "optimiser": optimiser.state_dict(),
-                    "scheduler": scheduler.state_dict() if scheduler is not None else None,
-                    "best_state": best_state, "best_metric": float(best_metric), "best_epoch": best_epoch,
-                    "history": to_plain(history, "history"), "torch_rng": torch.get_rng_state(),
-                }, tmp)
+            write_tensors({
+                "fingerprint": fingerprint, "epoch": epoch, "model": model.state_dict(),
+                "optimiser": optimiser.state_dict(),
+                "scheduler": scheduler.state_dict() if scheduler is not None else None,
+                "best_state": best_state, "best_metric": float(best_metric), "best_epoch": best_epoch,
+                "history": to_plain(history, "history"), "torch_rng": torch.get_rng_state(),
+            }, config.checkpoint)
     return LoopResult(best_state, best_epoch, best_metric, history)
 
 
