@@ -98,11 +98,16 @@ def test_reach_bound_holds_over_random_configurations(model: mujoco.MjModel) -> 
             assert not ik.clearly_unreachable(model, panda.grip_pose(data))
 
 
-def test_solves_in_a_scene_model_with_other_joints_held() -> None:
+def _box_scene() -> scene.Scene:
+    """A scene with a 4 cm box on the table: the arm's model plus fingers and a free object."""
     box = DSQ.from_named(a1=0.02, a2=0.02, a3=0.02, e1=0.1, e2=0.1)
     pose = np.eye(4)
     pose[:3, 3] = [0.3, 0.3, 0.02]
-    sim = scene.build_scene(geometry_from_parts([box]), object_pose=pose, width=0.05)
+    return scene.build_scene(geometry_from_parts([box]), object_pose=pose, width=0.05)
+
+
+def test_solves_in_a_scene_model_with_other_joints_held() -> None:
+    sim = _box_scene()
     base = sim.data.qpos.copy()
     target = forward(sim.model, np.clip(panda.HOME + 0.3, *panda.arm_joint_limits(sim.model).T))
     result = ik.solve_ik(sim.model, target, base_qpos=base)
@@ -155,10 +160,7 @@ def test_straight_line_out_of_reach_is_none_and_bad_spacing_is_refused(model: mu
 def test_a_frozen_joint_past_its_limit_gives_no_solution_instead_of_an_error() -> None:
     # After a firm grasp the simulated fingers can sit a little past their joint limits; the
     # IK's QP is then infeasible for every step, which must read as "no solution".
-    box = DSQ.from_named(a1=0.02, a2=0.02, a3=0.02, e1=0.1, e2=0.1)
-    pose = np.eye(4)
-    pose[:3, 3] = [0.3, 0.3, 0.02]
-    sim = scene.build_scene(geometry_from_parts([box]), object_pose=pose, width=0.05)
+    sim = _box_scene()
     base = sim.data.qpos.copy()
     finger = sim.model.joint(panda.FINGER_JOINTS[0])
     base[finger.qposadr[0]] = finger.range[0] - 0.005
