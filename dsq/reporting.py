@@ -299,7 +299,8 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
 - **Refinement.** A few robust gradient steps on SDSFN's estimate change its IoU by
   {refine_delta:+.3f} ({'it helps' if refine_delta > 0.005 else 'it does not help' if refine_delta < -0.005 else 'no real change'}).
 - **Visibility-consistent refinement** (the free space in front of the observed points and
-  around the silhouette kept empty): {_visibility_sentence(vis)}
+  around the silhouette kept empty, and a bent-tube alternative tried for every part whose
+  points cover an arc): {_visibility_sentence(vis)}
 - **All twelve classes (thesis Table 4.2).** Segmentation + SDSFN (DSQNet) reaches
   **{o_iou['dsqnet']:.3f}** against **{o_iou['icp']:.3f}** for multi-start ICP against a
   primitive library on the same segments, a margin of {obj['dsqnet_minus_icp']:+.3f}, on
@@ -325,7 +326,9 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   *SDSFN + refinement*: SDSFN's estimate after a few robust (pseudo-Huber) gradient steps on
   the visible points. *… + visibility*: the estimate refined (or, for the optimisation, fitted) with two more
   terms, free space along the observed rays and outside the silhouette, from the stored camera
-  position (`dsq/estimate/visibility.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
+  position (`dsq/estimate/visibility.py`); for SDSFN and DSQNet, every part whose points cover an
+  arc is also refined from a bent tube fitted to them, kept where the view's data terms are lower
+  (`dsq/estimate/hypotheses.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
   ICP*: the same segments, each matched against a library of exact primitive shapes (5 values
   per shape parameter per family, sized relative to the segment) by open3d point-to-plane ICP
   from several orientations; the highest fitness wins.
