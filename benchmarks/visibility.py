@@ -25,7 +25,7 @@ import torch
 from benchmarks.data_pipeline import hardware
 from dsq.estimate.hypotheses import refine_with_hypotheses
 from dsq.estimate.recognition import Recogniser
-from dsq.estimate.visibility import VisibilityWeights
+from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS, VisibilityWeights
 from dsq.eval.iou import iou_dsqs_mesh
 from dsq.eval.samples import test_samples
 from dsq.objects.primitives import FAMILIES
@@ -50,8 +50,8 @@ def main() -> None:
     parser.add_argument("--views", type=Path, default=Path("data/views"))
     parser.add_argument("--split", default="val", choices=("val", "test"))
     parser.add_argument("--per-class", type=int, default=4)
-    parser.add_argument("--steps", type=int, default=20)
-    parser.add_argument("--lr", type=float, default=0.01)
+    parser.add_argument("--steps", type=int, default=REFINE_STEPS)
+    parser.add_argument("--lr", type=float, default=REFINE_LR)
     defaults = VisibilityWeights()
     parser.add_argument("--free", type=float, default=defaults.free, help="free-space weight of the full variant")
     parser.add_argument("--silhouette", type=float, default=defaults.silhouette)

@@ -119,6 +119,7 @@ EVALUATE: list[Field] = [
     Field("evaluate.refine.steps", "int", 1, 100_000),
     Field("evaluate.refine.lr", "float", 1e-6, 1.0),
     Field("evaluate.visibility.steps", "int", 1, 100_000),
+    Field("evaluate.visibility.lr", "float", 1e-6, 1.0),
     Field("evaluate.visibility.optim_iterations", "int", 1, 100_000),
     Field("evaluate.external.views_per_mesh", "int", 1, 100),
     Field("evaluate.icp.values", "int", 2, 9),

@@ -69,7 +69,7 @@ evaluate:
   workers: 2
   optim: {starts: 6, iterations: 400, lr: 0.02, points: 512, batch: 32}
   refine: {steps: 30, lr: 0.005}
-  visibility: {steps: 20, optim_iterations: 400}
+  visibility: {steps: 14, lr: 0.014, optim_iterations: 400}
   external: {views_per_mesh: 5}
   icp: {values: 5, refine_top: 64, points: 512, template_points: 3000, max_distance: 0.1,
         fitness_distance: 0.03, iterations: 30}

@@ -69,7 +69,7 @@ evaluate:
   workers: 2
   optim: {starts: 6, iterations: 250, lr: 0.02, points: 256, batch: 32}
   refine: {steps: 30, lr: 0.005}
-  visibility: {steps: 20, optim_iterations: 250}
+  visibility: {steps: 14, lr: 0.014, optim_iterations: 250}
   external: {views_per_mesh: 2}
   icp: {values: 5, refine_top: 32, points: 256, template_points: 2000, max_distance: 0.1,
         fitness_distance: 0.03, iterations: 30}

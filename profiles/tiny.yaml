@@ -69,7 +69,7 @@ evaluate:
   workers: 2
   optim: {starts: 3, iterations: 60, lr: 0.02, points: 128, batch: 32}
   refine: {steps: 30, lr: 0.005}
-  visibility: {steps: 20, optim_iterations: 60}
+  visibility: {steps: 14, lr: 0.014, optim_iterations: 60}
   external: {views_per_mesh: 1}
   icp: {values: 3, refine_top: 4, points: 128, template_points: 800, max_distance: 0.1,
         fitness_distance: 0.03, iterations: 30}

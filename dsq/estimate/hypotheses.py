@@ -24,7 +24,7 @@ from typing import Sequence
 
 import numpy as np
 
-from dsq.estimate.visibility import VisibilityWeights, refine_runs, view_evidence
+from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS, VisibilityWeights, refine_runs, view_evidence
 from dsq.shape.primitive import DSQ
 
 __all__ = ["ArcFit", "fit_arc", "tube_hypothesis", "refine_with_hypotheses"]
@@ -122,7 +122,8 @@ def tube_hypothesis(points: np.ndarray, viewpoint: np.ndarray, label: str | None
 
 
 def refine_with_hypotheses(points: np.ndarray, labels: np.ndarray, dsqs: Sequence[DSQ], viewpoint: np.ndarray,
-                           steps: int = 20, lr: float = 0.01, weights: VisibilityWeights = VisibilityWeights(),
+                           steps: int = REFINE_STEPS, lr: float = REFINE_LR,
+                           weights: VisibilityWeights = VisibilityWeights(),
                            tubes: bool = True) -> list[DSQ]:
     """Refine ``dsqs`` (one per label of ``labels`` (n,), in sorted label order, in the frame of
     ``points`` (n, 3)) against the view from ``viewpoint`` (3,), with a tube hypothesis tried for

@@ -22,6 +22,7 @@ from scipy.spatial import cKDTree
 
 from dsq.cloud.frames import apply_transform, invert_transform
 from dsq.data.samples import canonicalise
+from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS
 from dsq.nets.device import select_device
 from dsq.nets.fit_loss import surface_radial_distance
 from dsq.nets.model_file import ModelError, load_payload, load_weights
@@ -44,7 +45,9 @@ class Recogniser:
     #: Parts with fewer observed points than this are merged into their neighbours.
     min_part_points: int = 30
     #: Adam steps of the visibility-consistent refinement when a viewpoint is given (0: none).
-    refine_steps: int = 20
+    refine_steps: int = REFINE_STEPS
+    #: Its Adam learning rate (in the network's normalised output space).
+    refine_lr: float = REFINE_LR
     #: Try a bent-tube hypothesis for parts whose points cover an arc (:mod:`dsq.estimate.hypotheses`).
     tube_hypotheses: bool = True
 
@@ -116,7 +119,7 @@ class Recogniser:
         ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points."""
         from dsq.estimate.hypotheses import refine_with_hypotheses
 
-        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint, self.refine_steps,
+        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint, self.refine_steps, self.refine_lr,
                                          tubes=self.tube_hypotheses)
         for part, dsq in zip(np.unique(labels), refined):
             dsq.score = part_score(points[labels == part], dsq)

@@ -48,6 +48,8 @@ __all__ = [
     "surface_grid",
     "silhouette_gap",
     "visibility_terms",
+    "REFINE_STEPS",
+    "REFINE_LR",
     "refine_runs",
     "refine_union",
     "fit_with_visibility",
@@ -62,6 +64,10 @@ FREE_MARGIN = 0.004
 SILHOUETTE_TOLERANCE = 2.5
 #: Signed distance of points that are past a taper's tip (outside by construction).
 _OUTSIDE = 1.0
+#: Adam steps and learning rate of the refinement. 14 steps at 0.014 score 0.827 on the
+#: validation ablation against 0.831 for 20 at 0.01, in 95 ms instead of 131 ms per sample
+#: (docs/recognition.md): the 150 ms recognition budget decides.
+REFINE_STEPS, REFINE_LR = 14, 0.014
 #: Pseudo-Huber scale of the surface term, relative to the cloud's RMS radius.
 _HUBER = 0.02
 
@@ -267,7 +273,8 @@ def _to_input(params: torch.Tensor, pose: torch.Tensor, frame: np.ndarray, label
             for i in range(len(labels))]
 
 
-def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: int = 20, lr: float = 0.01,
+def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: int = REFINE_STEPS,
+                lr: float = REFINE_LR,
                 weights: VisibilityWeights = VisibilityWeights()) -> tuple[list[list[DSQ]], np.ndarray]:
     """Refine R alternative unions of the same K parts (in the input frame of the cloud behind
     ``evidence``) in one batch, each anchored by the prior to its own start. Returns the refined
@@ -289,7 +296,8 @@ def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: 
     return refined, data.double().numpy()
 
 
-def refine_union(dsqs: Sequence[DSQ], evidence: ViewEvidence, steps: int = 20, lr: float = 0.01,
+def refine_union(dsqs: Sequence[DSQ], evidence: ViewEvidence, steps: int = REFINE_STEPS,
+                 lr: float = REFINE_LR,
                  weights: VisibilityWeights = VisibilityWeights()) -> list[DSQ]:
     """``dsqs`` (in the input frame of the cloud behind ``evidence``) after ``steps`` Adam steps
     on the four visibility-consistent terms, all parts together; labels and scores are kept."""

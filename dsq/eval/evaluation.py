@@ -141,7 +141,8 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
                          loss_points))
         start = time.perf_counter()
         whole_labels = np.zeros(len(sample.points), dtype=np.int64)
-        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, cfg["visibility"]["steps"])
+        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, cfg["visibility"]["steps"],
+                                          cfg["visibility"]["lr"])
         seconds = time.perf_counter() - start
         rows.append(_row(sample, "sdsfn_vis", visible, seconds + rows[0].time_ms / 1000.0, cfg, root_path,
                          loss_points))
@@ -158,7 +159,8 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
         dsqnet_seconds = seg_seconds + time.perf_counter() - start
         rows.append(_row(sample, "dsqnet", parts, dsqnet_seconds, cfg, root_path, loss_points))
     start = time.perf_counter()
-    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"])
+    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"],
+                                          cfg["visibility"]["lr"])
     rows.append(_row(sample, "dsqnet_vis", refined_parts, dsqnet_seconds + time.perf_counter() - start, cfg,
                      root_path, loss_points))
     start = time.perf_counter()
@@ -204,7 +206,8 @@ def _external_job(job: tuple[Any, dict[str, Any], int]) -> list[Row]:
     dsqnet_seconds = time.perf_counter() - start
     add("dsqnet", parts, dsqnet_seconds)
     start = time.perf_counter()
-    add("dsqnet_vis", refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"]),
+    add("dsqnet_vis", refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"],
+                                          cfg["visibility"]["lr"]),
         dsqnet_seconds + time.perf_counter() - start)
     start = time.perf_counter()
     with torch.no_grad():
