@@ -369,7 +369,7 @@ The whole `evaluate` stage took {ev['seconds']:.0f} s.
 
 ## Figures
 
-Per-class IoU (bars: ours; hatched, where given: the thesis's):
+Per-class IoU (bars: ours; hatched, where given: the thesis's, each labelled with ours − thesis for the same method):
 
 ![IoU per class](eval/figures/iou_bars.png)
 

@@ -76,6 +76,17 @@ def shade_mesh(ax: Any, vertices: np.ndarray, faces: np.ndarray, colour: np.ndar
                                          edgecolors="none"))
 
 
+def frame_axes(ax: Any, centre: np.ndarray, half: float, elev: float, azim: float) -> None:
+    """A 3-D axes showing the cube of half-side ``half`` around ``centre`` (3,), equal scales,
+    from ``elev``, ``azim`` (degrees), without axes."""
+    ax.set_xlim(centre[0] - half, centre[0] + half)
+    ax.set_ylim(centre[1] - half, centre[1] + half)
+    ax.set_zlim(centre[2] - half, centre[2] + half)
+    ax.set_box_aspect((1, 1, 1))
+    ax.view_init(elev, azim)
+    ax.set_axis_off()
+
+
 def view_direction(elev: float, azim: float) -> np.ndarray:
     """The unit direction (3,) a matplotlib 3-D camera at ``elev``, ``azim`` (degrees) looks in."""
     e, a = np.radians(elev), np.radians(azim)

@@ -11,9 +11,9 @@ import numpy as np
 from dsq.atomic import save_png
 from dsq.eval.samples import EvalSample
 from dsq.eval.tables import TABLE_METHODS
-from dsq.eval.thesis import thesis_value
+from dsq.eval.thesis import thesis_mean, thesis_value
 from dsq.shape.primitive import primitives_from_json
-from dsq.visualise import dsqs_mesh, shade_mesh, view_direction
+from dsq.visualise import dsqs_mesh, frame_axes, shade_mesh, view_direction
 
 #: Display names of the methods.
 LABELS = {"sdsfn": "SDSFN", "optim": "optimisation", "sdsfn_refined": "SDSFN + refinement",
@@ -34,7 +34,8 @@ def _pyplot() -> Any:
 
 def iou_bars(summaries: dict[str, list[dict[str, Any]]], thesis: dict[str, Any], path: Path) -> None:
     """Grouped bars of mean IoU (± one standard deviation) per class and method, one panel per
-    table; the thesis's value of a method, where given, as a hatched bar beside ours."""
+    table; the thesis's value of a method, where given, as a hatched bar beside ours, labelled
+    with the difference (ours − thesis)."""
     plt = _pyplot()
     tables = [t for t in ("primitives", "objects") if summaries.get(t)]
     fig, axes = plt.subplots(len(tables), 1, figsize=(13, 4.2 * len(tables)), squeeze=False)
@@ -51,15 +52,21 @@ def iou_bars(summaries: dict[str, list[dict[str, Any]]], thesis: dict[str, Any],
             colour = colours(list(methods).index(method))
             offset = x - 0.4 + (j + 0.5) * width
             if theirs:
-                values = [thesis_value(thesis, table, method, c) for c in classes]
+                values = [thesis_mean(thesis, table, method) if c == "all" else thesis_value(thesis, table, method, c)
+                          for c in classes]
                 heights = [np.nan if v is None else v for v in values]
                 ax.bar(offset, heights, width, color="white", edgecolor=colour, hatch="//",
                        label=f"{LABELS[method]} (thesis)")
+                for xi, r, v in zip(offset, rows, values):
+                    if v is not None:
+                        ax.text(xi, v + 0.015, f"{r[f'{method}_iou_mean'] - v:+.2f}", ha="center",
+                                va="bottom", fontsize=6, rotation=90, color=colour)
             else:
                 ax.bar(offset, [r[f"{method}_iou_mean"] for r in rows], width, color=colour,
                        yerr=[r[f"{method}_iou_std"] for r in rows], capsize=2, label=LABELS[method])
         ax.set_xticks(x, [c.replace("_", "\n") for c in classes], fontsize=8)
-        ax.set_ylim(0, 1)
+        ax.set_ylim(0, 1.3)  # room above the bars for the differences and the legend
+        ax.set_yticks(np.linspace(0, 1, 6))
         ax.set_ylabel("voxel IoU")
         ax.set_title(f"{TITLES[table]} ({rows[-1]['count']} samples)")
         ax.grid(axis="y", alpha=0.3)
@@ -70,6 +77,8 @@ def iou_bars(summaries: dict[str, list[dict[str, Any]]], thesis: dict[str, Any],
 #: The methods a gallery shows, best first (the refinement-only row adds little to look at).
 GALLERY_METHODS = {"primitives": ("sdsfn_vis", "sdsfn", "optim_vis", "optim"),
                    "objects": ("dsqnet_vis", "dsqnet", "icp")}
+
+
 def gallery(samples: Sequence[EvalSample], rows: Sequence[dict[str, Any]], table: str, path: Path,
             per_class: int, root: Path = Path(".")) -> None:
     """A grid of shaded renders: one column per shown sample (the first ``per_class`` of each
@@ -116,12 +125,7 @@ def gallery(samples: Sequence[EvalSample], rows: Sequence[dict[str, Any]], table
                 ax.text2D(0.03, 0.04, f"IoU {r['iou']:.2f}", transform=ax.transAxes, fontsize=10,
                           fontweight="bold")
             ax.scatter(*shown.T, s=0.6, color="black", alpha=0.6, depthshade=False)
-            ax.set_xlim(centre[0] - half, centre[0] + half)
-            ax.set_ylim(centre[1] - half, centre[1] + half)
-            ax.set_zlim(centre[2] - half, centre[2] + half)
-            ax.set_box_aspect((1, 1, 1))
-            ax.view_init(elev, azim)
-            ax.set_axis_off()
+            frame_axes(ax, centre, half, elev, azim)
             if i == 0:
                 ax.set_title(s.cls.replace("_", " "), fontsize=11)
             if j == 0:

@@ -65,7 +65,7 @@ def trial_figure(log: Any, path: Path, title: str) -> None:
     from scipy.spatial import ConvexHull
 
     from dsq.grasp.hand import grasp_openings, load_panda_hand
-    from dsq.visualise import dsqs_mesh, shade_mesh, view_direction
+    from dsq.visualise import dsqs_mesh, frame_axes, shade_mesh, view_direction
 
     chosen = log.grasps.get("chosen")
     if chosen is None:
@@ -89,12 +89,7 @@ def trial_figure(log: Any, path: Path, title: str) -> None:
         for vertices, faces in hulls:
             shade_mesh(ax, vertices, faces, np.array([0.95, 0.55, 0.15]), 0.9, view)
         ax.scatter(*shown.T, s=0.8, color="black", alpha=0.7, depthshade=False)
-        ax.set_xlim(centre[0] - half, centre[0] + half)
-        ax.set_ylim(centre[1] - half, centre[1] + half)
-        ax.set_zlim(centre[2] - half, centre[2] + half)
-        ax.set_box_aspect((1, 1, 1))
-        ax.view_init(elev, azim)
-        ax.set_axis_off()
+        frame_axes(ax, centre, half, elev, azim)
     fig.suptitle(title + "\nblack: observed cloud · blue: estimated DSQs · orange: Panda hand at the chosen grasp",
                  fontsize=10)
     save_png(fig, path, dpi=80)
