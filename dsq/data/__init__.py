@@ -1,1 +1,3 @@
-"""Datasets: canonical frames, fixed-size resampling and the Parquet shards (stage ``shard``)."""
+"""Datasets (stage ``shard``): ``resample`` (fixed-size voxel resampling of a cloud),
+``samples`` (one view → the canonicalised segmentation and fitting samples), ``schema`` (the
+Parquet shard schema and its readers) and ``sharding`` (the stage driver)."""

@@ -32,6 +32,7 @@ from dsq.data.schema import fit_schema, fixed_array, identity_columns, points_ar
 from dsq.errors import DsqError
 from dsq.objects.primitives import FAMILIES
 from dsq.objects.splits import SPLIT_NAMES
+from dsq.objects.table import read_object_table
 from dsq.render.store import read_views
 from dsq.shape.primitive import primitives_from_json
 from dsq.workers import process_pool
@@ -150,14 +151,7 @@ class SplitWriter:
 
 def read_objects_table(objects_dir: Path) -> list[dict[str, Any]]:
     """Rows of ``objects.parquet`` (object_id, class, split, parts)."""
-    path = objects_dir / "objects.parquet"
-    if not path.is_file():
-        raise ShardInputError(f"{path}: objects table not found (run stage synth first)")
-    table = pq.read_table(path)
-    missing = {"object_id", "class", "split", "parts"} - set(table.column_names)
-    if missing:
-        raise ShardInputError(f"{path}: missing columns {sorted(missing)}")
-    return table.select(["object_id", "class", "split", "parts"]).to_pylist()
+    return read_object_table(objects_dir, ("object_id", "class", "split", "parts"))
 
 
 def _jobs(seed: int, objects: list[dict[str, Any]], views_dir: Path, settings: SampleSettings) -> Iterator[tuple]:

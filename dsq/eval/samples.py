@@ -12,9 +12,9 @@ from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
-import pyarrow.parquet as pq
 
 from dsq.errors import DsqError
+from dsq.objects.table import read_object_table
 from dsq.render.store import read_views
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_from_json
@@ -56,10 +56,7 @@ def test_samples(objects_dir: Path, views_dir: Path, seed: int, views_per_object
                  split: str = "test") -> list[EvalSample]:
     """The samples of every object of ``split`` (the test split unless told: ``val`` is for
     tuning), in object-table order, then view order."""
-    table_path = Path(objects_dir) / "objects.parquet"
-    if not table_path.is_file():
-        raise EvaluationInputError(f"objects table not found: {table_path}")
-    rows = pq.read_table(table_path, columns=["object_id", "class", "split", "parts", "mesh"]).to_pylist()
+    rows = read_object_table(objects_dir, ("object_id", "class", "split", "parts", "mesh"))
     samples = []
     for row in rows:
         if row["split"] != split:

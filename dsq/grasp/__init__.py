@@ -4,7 +4,8 @@
 - :mod:`dsq.grasp.frames`: the DESIGN.md §6 gripper frame from a contact pair;
 - :mod:`dsq.grasp.antipodal`: surface samples → antipodal pairs → gripper candidates;
 - :mod:`dsq.grasp.hand`: the Panda hand (pybullet's URDF and meshes) and its collision tests;
-- :mod:`dsq.grasp.selection`: the score and :func:`plan_grasps`, the whole planner.
+- :mod:`dsq.grasp.selection`: the score and :func:`plan_grasps`, the whole planner;
+- :mod:`dsq.grasp.raw`: the raw-points baseline planner.
 """
 
 from dsq.grasp.antipodal import AntipodalPairs, GraspCandidates, grasp_candidates

@@ -21,8 +21,6 @@ from pathlib import Path
 from typing import Any, Mapping
 
 import numpy as np
-import pyarrow as pa
-import pyarrow.parquet as pq
 
 from dsq import params_schema
 from dsq.atomic import atomic_dir, atomic_file, check_output_dir
@@ -33,6 +31,7 @@ from dsq.objects.composites import COMPOSITE_BUILDERS, BuildError
 from dsq.objects.mesh_io import save_labelled_mesh
 from dsq.objects.primitives import FAMILIES, PlacedPart, sample_primitive
 from dsq.objects.splits import SPLIT_NAMES, assign_splits
+from dsq.objects.table import SCHEMA, write_object_table
 from dsq.seeding import rng_for
 from dsq.shape.primitive import primitives_to_json
 
@@ -150,19 +149,6 @@ def _display_path(path: Path) -> str:
     return path.as_posix()
 
 
-_SCHEMA = pa.schema(
-    [
-        ("object_id", pa.string()),
-        ("class", pa.string()),
-        ("split", pa.string()),
-        ("parts", pa.string()),
-        ("mesh", pa.string()),
-        ("volume", pa.float64()),
-        ("regenerations", pa.int32()),
-    ]
-)
-
-
 def synthesise_objects(params: Mapping[str, Any], out_dir: str | Path) -> Summary:
     """Validate ``params``, generate every object and write ``out_dir`` atomically.
 
@@ -175,7 +161,7 @@ def synthesise_objects(params: Mapping[str, Any], out_dir: str | Path) -> Summar
     out_dir = Path(out_dir)
     check_output_dir(out_dir, "synth")  # a user's folder is refused before any work
     mesh_prefix = _display_path(out_dir / "meshes")
-    rows: dict[str, list[Any]] = {name: [] for name in _SCHEMA.names}
+    rows: dict[str, list[Any]] = {name: [] for name in SCHEMA.names}
     counts: dict[str, dict[str, int]] = {}
     regenerations: dict[str, int] = {}
     with atomic_dir(out_dir, "synth") as tmp:
@@ -201,8 +187,7 @@ def synthesise_objects(params: Mapping[str, Any], out_dir: str | Path) -> Summar
                     ("regenerations", regen),
                 ):
                     rows[key].append(value)
-        table = pa.Table.from_pydict(rows, schema=_SCHEMA)
-        pq.write_table(table, tmp / "objects.parquet")
+        write_object_table(rows, tmp)
         summary = Summary(
             objects=counts,
             regenerations=regenerations,

@@ -17,11 +17,11 @@ from typing import Any, Iterable
 
 import numpy as np
 import pyarrow as pa
-import pyarrow.parquet as pq
 
 from dsq.atomic import atomic_dir, check_output_dir
 from dsq.errors import DsqError
 from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
+from dsq.objects.table import read_object_table
 from dsq.render.camera import camera_poses
 from dsq.render.noise import model_description, noisy_depth
 from dsq.render.raycast import box_corners, build_scene, cast_views, face_normals, unproject
@@ -176,20 +176,9 @@ def _render_and_write(job: tuple[str, str, str, RenderSettings, str, int]) -> di
 
 
 def read_objects(objects_dir: str | Path) -> pa.Table:
-    """``objects_dir/objects.parquet`` with at least :data:`OBJECT_COLUMNS`; raises
-    :class:`RenderInputError` when it is missing or malformed."""
-    path = Path(objects_dir) / "objects.parquet"
-    if not path.is_file():
-        raise RenderInputError(f"objects table not found: {path}")
-    try:
-        table = pq.read_table(path)
-    except Exception as exc:
-        first = str(exc).splitlines()[0] if str(exc) else type(exc).__name__
-        raise RenderInputError(f"cannot read {path}: {first}") from None
-    missing = [c for c in OBJECT_COLUMNS if c not in table.column_names]
-    if missing:
-        raise RenderInputError(f"{path}: missing column(s) {', '.join(missing)}")
-    return table
+    """The :data:`OBJECT_COLUMNS` of ``objects_dir/objects.parquet`` as a table;
+    :class:`~dsq.objects.table.ObjectTableError` when it is missing or malformed."""
+    return pa.Table.from_pylist(read_object_table(objects_dir, OBJECT_COLUMNS))
 
 
 def _jobs(

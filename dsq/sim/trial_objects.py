@@ -17,11 +17,11 @@ from pathlib import Path
 from typing import Sequence
 
 import numpy as np
-import pyarrow.parquet as pq
 import trimesh
 
 from dsq.errors import DsqError
 from dsq.objects.mesh_io import load_labelled_mesh
+from dsq.objects.table import read_object_table
 from dsq.shape.primitive import DSQ, primitives_from_json
 
 #: Table 4.3 object → (synthesized class, sorted outer dimensions in metres).
@@ -72,8 +72,7 @@ def match_thesis_objects(objects_dir: Path, root: Path = Path("."), names: Seque
                          ) -> list[TrialObject]:
     """The stand-in of each Table 4.3 object (all of :data:`THESIS_OBJECTS` by default), from
     ``objects_dir/objects.parquet``; :class:`TrialObjectError` when a class has no synthesized object."""
-    rows = pq.read_table(Path(objects_dir) / "objects.parquet",
-                         columns=["object_id", "class", "split", "parts", "mesh"]).to_pylist()
+    rows = read_object_table(objects_dir, ("object_id", "class", "split", "parts", "mesh"))
     chosen = []
     for name in names or list(THESIS_OBJECTS):
         if name not in THESIS_OBJECTS:

@@ -1,1 +1,3 @@
-"""Training of the segmentation network and SDSFN (stages ``train_seg`` and ``train_fit``)."""
+"""Training (stages ``train_seg`` and ``train_fit``): ``runtime`` (threads and seeds),
+``datasets`` (shards → tensors, batching), ``loop`` (the resumable epoch loop and curves),
+``segmentation`` and ``fitting`` (the two stage drivers)."""

@@ -21,7 +21,6 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
-import pyarrow.parquet as pq
 import torch
 
 from dsq import params_schema
@@ -34,6 +33,7 @@ from dsq.nets.model_file import save_model
 from dsq.nets.sdsfn import SDSFN, build_sdsfn
 from dsq.objects.mesh_io import LabelledMesh, load_labelled_mesh
 from dsq.objects.primitives import FAMILIES
+from dsq.objects.table import read_object_table
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 from dsq.train.datasets import (
@@ -109,8 +109,7 @@ def mesh_ious(data: FitData, params: torch.Tensor, pose: torch.Tensor, objects: 
 
 
 def _objects_table(objects_dir: Path) -> dict[str, tuple[str, str]]:
-    table = pq.read_table(objects_dir / "objects.parquet", columns=["object_id", "class", "mesh"]).to_pylist()
-    return {r["object_id"]: (r["class"], r["mesh"]) for r in table}
+    return {r["object_id"]: (r["class"], r["mesh"]) for r in read_object_table(objects_dir, ("object_id", "class", "mesh"))}
 
 
 def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int, train: FitData, val: FitData,
