@@ -301,6 +301,31 @@ def _in_bin(scene: Scene, mesh_vertices: np.ndarray) -> bool:
 Estimator = Callable[[np.ndarray, np.ndarray, np.ndarray, np.ndarray], list[DSQ]]
 
 
+@dataclass
+class _Outcome:
+    """What a trial has established so far (times, grasp candidates, the chosen grasp, the
+    estimate, the observed point count); :meth:`result` logs the outcome and returns it."""
+
+    started: float
+    settled: np.ndarray
+    log: Any
+    plan_ms: float = float("nan")
+    estimate_ms: float = float("nan")
+    candidates: int = 0
+    chosen: dict | None = None
+    dsqs: list[DSQ] = field(default_factory=list)
+    observed: int = 0
+
+    def result(self, t: float, success: bool, stage: str | None) -> TrialResult:
+        """The :class:`TrialResult` of a trial that ended at simulated time ``t``."""
+        wall = time.perf_counter() - self.started
+        if self.log is not None:
+            self.log.outcome(t, success, stage, self.plan_ms,
+                             {"estimate_ms": self.estimate_ms, "wall_s": wall, "candidates": self.candidates})
+        return TrialResult(success, stage, self.plan_ms, self.estimate_ms, wall, self.candidates, self.chosen,
+                           self.dsqs, self.observed, self.settled)
+
+
 def run_trial(
     geometry: ObjectGeometry,
     mesh_vertices: np.ndarray,
@@ -343,13 +368,7 @@ def run_trial(
         if log is not None:
             log.event(scene.data.time, stage, message)
 
-    def finish(success: bool, stage: str | None, plan_ms: float, estimate_ms: float, candidates: int,
-               chosen: dict | None, dsqs: list[DSQ], observed: int) -> TrialResult:
-        wall = time.perf_counter() - started
-        if log is not None:
-            log.outcome(scene.data.time, success, stage, plan_ms,
-                        {"estimate_ms": estimate_ms, "wall_s": wall, "candidates": candidates})
-        return TrialResult(success, stage, plan_ms, estimate_ms, wall, candidates, chosen, dsqs, observed, settled)
+    outcome = _Outcome(started, settled, log)
 
     event("place", f"settled at {np.round(settled[:3, 3], 3).tolist()}")
     cam = camera_pose(scene, FIXED_CAMERA if settings.camera == "fixed" else HAND_CAMERA)
@@ -368,7 +387,7 @@ def run_trial(
     else:
         assert estimate is not None
         dsqs = estimate(points, table_point, table_normal, cam[:3, 3]) if len(points) else []
-    estimate_ms = 1000.0 * (time.perf_counter() - began)
+    outcome.estimate_ms, outcome.dsqs, outcome.observed = 1000.0 * (time.perf_counter() - began), dsqs, len(points)
     if log is not None and dsqs:
         log.primitives(t, dsqs)
 
@@ -378,18 +397,19 @@ def run_trial(
         grasps = plan_raw(points, table_point, table_normal, rng, viewpoint=cam[:3, 3]) if len(points) else []
     else:
         grasps = plan_grasps(dsqs, table_point, table_normal, rng, samples=settings.grasp_samples) if dsqs else []
-    plan_ms = 1000.0 * (time.perf_counter() - began)
+    outcome.plan_ms, outcome.candidates = 1000.0 * (time.perf_counter() - began), len(grasps)
     if not grasps:
         event("plan", "no grasp found")
-        return finish(False, "no_grasp", plan_ms, estimate_ms, 0, None, dsqs, len(points))
+        return outcome.result(scene.data.time, False, "no_grasp")
 
     plan = _reachable(scene, grasps, settings)
     chosen = None if plan is None else {**plan.grasp.to_json(), "pose": plan.pose.tolist()}
+    outcome.chosen = chosen
     if log is not None:
         log.grasps(t, [g.to_json() for g in grasps[:20]], chosen)
     if plan is None:
         event("plan", f"none of {min(len(grasps), settings.max_attempts)} grasps reachable")
-        return finish(False, "unreachable", plan_ms, estimate_ms, len(grasps), None, dsqs, len(points))
+        return outcome.result(scene.data.time, False, "unreachable")
     event("plan", f"grasp {grasps.index(plan.grasp)} of {len(grasps)}, width {plan.grasp.width:.3f} m")
 
     model, data, body = scene.model, scene.data, scene.object_body_id
@@ -402,7 +422,7 @@ def run_trial(
         pose_errors(before, after)[1] > math.radians(20.0)
     if pushed:
         event("approach", "the hand pushed the object")
-        return finish(False, "collision_on_approach", plan_ms, estimate_ms, len(grasps), chosen, dsqs, len(points))
+        return outcome.result(scene.data.time, False, "collision_on_approach")
     width = motion.close_gripper(model, data, observer=recorder)
     event("close", f"fingers stopped at {width:.3f} m")
     z0 = object_pose(scene)[2, 3]
@@ -418,16 +438,15 @@ def run_trial(
     lifted = object_pose(scene)[2, 3] - z0
     if not held() or lifted < 0.5 * settings.lift:
         event("lift", f"not held (raised {lifted:.3f} m)")
-        return finish(False, "slipped_on_lift", plan_ms, estimate_ms, len(grasps), chosen, dsqs, len(points))
+        return outcome.result(scene.data.time, False, "slipped_on_lift")
     motion.follow_path(model, data, plan.carry_path, 2.0, 0.2, recorder)
     if not held() or object_pose(scene)[2, 3] < z0 + 0.5 * settings.lift:
         event("carry", "dropped on the way")
-        return finish(False, "dropped_in_transit", plan_ms, estimate_ms, len(grasps), chosen, dsqs, len(points))
+        return outcome.result(scene.data.time, False, "dropped_in_transit")
     # Down into the bin from above it: a short move, so the hand stays clear of the walls.
     motion.move_arm(model, data, _release_configuration(scene, plan, mesh_vertices, settings), 0.8, 0.2, recorder)
     motion.set_gripper(model, data, panda.MAX_WIDTH, 0.4, recorder)
     motion.hold(model, data, 1.0, recorder)
     success = _in_bin(scene, mesh_vertices)
     event("release", "in the bin" if success else "missed the bin")
-    return finish(success, None if success else "missed_bin", plan_ms, estimate_ms, len(grasps), chosen, dsqs,
-                  len(points))
+    return outcome.result(scene.data.time, success, None if success else "missed_bin")
