@@ -1,4 +1,4 @@
-"""Trial logs (dsq/sim/trial_log.py): round trip, schemas, determinism, atomicity, bad files."""
+"""Trial logs (dsq/sim/trial_log/): round trip, schemas, determinism, atomicity, bad files."""
 
 from __future__ import annotations
 
