@@ -40,11 +40,7 @@ def _iou(row: dict[str, Any], method: str) -> str:
 
 
 def _theirs(thesis: dict[str, Any], table: str, method: str, cls: str) -> str:
-    if cls == "all":
-        values = [thesis_value(thesis, table, method, c) for c in thesis.get(table, {}).get(method, {})]
-        known = [v for v in values if v is not None]
-        return f"{sum(known) / len(known):.3f}" if known and len(known) == len(values) else "n/a"
-    value = thesis_value(thesis, table, method, cls)
+    value = thesis_mean(thesis, table, method) if cls == "all" else thesis_value(thesis, table, method, cls)
     return "n/a" if value is None else f"{value:.3f}"
 
 

@@ -20,11 +20,19 @@ is left out of this comparison because each run is anchored to its own start.
 
 from __future__ import annotations
 
+from dataclasses import dataclass
 from typing import Sequence
 
 import numpy as np
 
-from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS, VisibilityWeights, refine_runs, view_evidence
+from dsq.estimate.visibility import (
+    REFINE_LR,
+    REFINE_STEPS,
+    ViewEvidence,
+    VisibilityWeights,
+    refine_runs,
+    view_evidence,
+)
 from dsq.shape.primitive import DSQ
 
 __all__ = ["ArcFit", "fit_arc", "tube_hypothesis", "refine_with_hypotheses"]
@@ -43,16 +51,20 @@ MAX_TUBE_RATIO = 0.6
 TUBE_E1, TUBE_E2 = 0.2, 1.0
 
 
+@dataclass(frozen=True)
 class ArcFit:
     """A circle through a part's points: ``centre`` (3,), ``normal`` (3,) unit, ``radius`` R (m),
     the covered ``arc`` (rad), the unit in-plane direction ``middle`` (3,) from the centre to the
-    middle of the arc, the tube radius ``tube`` (m), and whether the points look like an arc
-    (``plausible``)."""
+    middle of the arc, the tube radius ``tube`` (m), the RMS deviation ``radial_spread`` (m) of
+    the points' in-plane radius from R, and whether the points look like an arc (``plausible``)."""
 
-    def __init__(self, centre: np.ndarray, normal: np.ndarray, radius: float, arc: float, middle: np.ndarray,
-                 tube: float, radial_spread: float) -> None:
-        self.centre, self.normal, self.radius, self.arc = centre, normal, radius, arc
-        self.middle, self.tube, self.radial_spread = middle, tube, radial_spread
+    centre: np.ndarray
+    normal: np.ndarray
+    radius: float
+    arc: float
+    middle: np.ndarray
+    tube: float
+    radial_spread: float
 
     @property
     def plausible(self) -> bool:
@@ -124,15 +136,17 @@ def tube_hypothesis(points: np.ndarray, viewpoint: np.ndarray, label: str | None
 def refine_with_hypotheses(points: np.ndarray, labels: np.ndarray, dsqs: Sequence[DSQ], viewpoint: np.ndarray,
                            steps: int = REFINE_STEPS, lr: float = REFINE_LR,
                            weights: VisibilityWeights = VisibilityWeights(),
-                           tubes: bool = True) -> list[DSQ]:
+                           tubes: bool = True, evidence: ViewEvidence | None = None) -> list[DSQ]:
     """Refine ``dsqs`` (one per label of ``labels`` (n,), in sorted label order, in the frame of
     ``points`` (n, 3)) against the view from ``viewpoint`` (3,), with a tube hypothesis tried for
     every part whose points cover an arc (``tubes=False``: the network's union alone, as
-    :func:`dsq.estimate.visibility.refine_union`). Labels and scores are kept."""
+    :func:`dsq.estimate.visibility.refine_union`). ``evidence``: the view's
+    :func:`~dsq.estimate.visibility.view_evidence`, when the caller already has it. Labels and
+    scores are kept."""
     dsqs = list(dsqs)
     if not dsqs:
         return []
-    evidence = view_evidence(points, viewpoint)
+    evidence = view_evidence(points, viewpoint) if evidence is None else evidence
     runs, replaced = [dsqs], []
     if tubes:
         for index, part in enumerate(np.unique(labels)):

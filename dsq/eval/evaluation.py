@@ -126,6 +126,11 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
     recogniser = _STATE["recogniser"]
     root_path = Path(root)
     loss_points = _even_subset(sample, LOSS_POINTS, "evaluate-loss", seed)
+    # One view's evidence serves all three visibility methods; each is charged its build time.
+    start = time.perf_counter()
+    evidence = view_evidence(sample.points, sample.camera)
+    evidence_seconds = time.perf_counter() - start
+    vis = cfg["visibility"]
     rows = []
     with torch.no_grad():
         if primitive:
@@ -141,15 +146,15 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
                          loss_points))
         start = time.perf_counter()
         whole_labels = np.zeros(len(sample.points), dtype=np.int64)
-        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, cfg["visibility"]["steps"],
-                                          cfg["visibility"]["lr"])
-        seconds = time.perf_counter() - start
+        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, vis["steps"], vis["lr"],
+                                         evidence=evidence)
+        seconds = time.perf_counter() - start + evidence_seconds
         rows.append(_row(sample, "sdsfn_vis", visible, seconds + rows[0].time_ms / 1000.0, cfg, root_path,
                          loss_points))
         start = time.perf_counter()
-        fitted = fit_with_visibility(view_evidence(sample.points, sample.camera), cfg["optim"]["starts"], cfg["visibility"]["optim_iterations"],
-                                     cfg["optim"]["lr"])
-        rows.append(_row(sample, "optim_vis", [fitted], time.perf_counter() - start, cfg, root_path, loss_points))
+        fitted = fit_with_visibility(evidence, cfg["optim"]["starts"], vis["optim_iterations"], cfg["optim"]["lr"])
+        rows.append(_row(sample, "optim_vis", [fitted], time.perf_counter() - start + evidence_seconds, cfg, root_path,
+                         loss_points))
     with torch.no_grad():
         start = time.perf_counter()
         labels = recogniser.segment(sample.points)
@@ -159,10 +164,10 @@ def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[
         dsqnet_seconds = seg_seconds + time.perf_counter() - start
         rows.append(_row(sample, "dsqnet", parts, dsqnet_seconds, cfg, root_path, loss_points))
     start = time.perf_counter()
-    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"],
-                                          cfg["visibility"]["lr"])
-    rows.append(_row(sample, "dsqnet_vis", refined_parts, dsqnet_seconds + time.perf_counter() - start, cfg,
-                     root_path, loss_points))
+    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, vis["steps"], vis["lr"],
+                                           evidence=evidence)
+    rows.append(_row(sample, "dsqnet_vis", refined_parts,
+                     dsqnet_seconds + time.perf_counter() - start + evidence_seconds, cfg, root_path, loss_points))
     start = time.perf_counter()
     icp_cfg = cfg["icp"]
     view = sample.points.mean(axis=0) - sample.camera
