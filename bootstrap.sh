@@ -3,11 +3,15 @@
 #   bash bootstrap.sh repro   # set up, then `dvc repro` on the current params.yaml
 #   bash bootstrap.sh test    # set up, then the test suite
 #   bash bootstrap.sh setup   # set up only
+#   bash bootstrap.sh lock    # recompile the locks from pyproject.toml (docs/environment.md)
+# Set-up installs the pinned, hashed lock (requirements-dev.lock; the tests add Ray:
+# requirements-dev-cluster.lock) and then checks that the environment is exactly the lock.
 set -euo pipefail
 cd "$(dirname "$0")"
 
 PYTHON=${PYTHON:-python3.11}
 command -v "$PYTHON" >/dev/null 2>&1 || PYTHON=python3
+UV_VERSION=0.13.15   # the lock compiler; only `lock` uses it
 
 ensure_libusb() {
   # open3d links against libusb-1.0 (Debian package libusb-1.0-0).
@@ -24,30 +28,54 @@ ensure_libusb() {
 }
 
 ensure_venv() {
-  # $1: the extras to install with the project: "dev", or "dev,cluster" for the tests (the
-  # cluster extra is Ray, for backend ray; the tests run it on a local Ray instance).
-  local extras=$1
+  # $1: the lock to install. The stamp names the lock and the hashes of it and pyproject.toml;
+  # a venv that holds the larger lock also serves the smaller one.
+  local lock=$1
   if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
-    .venv/bin/python -m pip install -q --upgrade pip
   fi
-  # The CPU build of torch first, so the project's range is already met (no CUDA download).
-  .venv/bin/python -c "import torch" 2>/dev/null || .venv/bin/python -m pip install -q "torch==2.13.0"
-  # The stamp: pyproject.toml's hash and the extras installed with it; more extras will do.
-  local stamp=.venv/.dsq-installed
-  local hash have
-  hash=$(sha256sum pyproject.toml | cut -d' ' -f1)
+  local stamp=.venv/.dsq-installed have want
   have=$(cat "$stamp" 2>/dev/null || true)
-  if [ "$have" != "$hash $extras" ] && [ "$have" != "$hash dev,cluster" ]; then
-    .venv/bin/python -m pip install -q -e ".[$extras]"
-    echo "$hash $extras" > "$stamp"
+  want="$(cat "$lock" pyproject.toml | sha256sum | cut -d' ' -f1) $lock"
+  if [ "$lock" = requirements-dev.lock ] && [ "$have" = "$(cat requirements-dev-cluster.lock pyproject.toml \
+      | sha256sum | cut -d' ' -f1) requirements-dev-cluster.lock" ]; then
+    lock=requirements-dev-cluster.lock want=$have
   fi
+  # Installed (again) when the lock changed or the venv has drifted from it.
+  if [ "$have" != "$want" ] || ! .venv/bin/python -m dsq.environment check "$lock" 2>/dev/null; then
+    # Exactly the lock's files (every one hash-checked), then the project itself on top.
+    .venv/bin/python -m pip install -q --require-hashes --no-deps -r "$lock"
+    .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
+    echo "$want" > "$stamp"
+  fi
+  # One line and exit 1 when anything installed still differs from the lock.
+  .venv/bin/python -m dsq.environment check "$lock"
 }
 
+lock() {
+  # Recompile both locks from pyproject.toml's ranges and constraints.txt, for Python 3.11 on
+  # x86-64 Linux. A refresh is a reviewed change: run `bash bootstrap.sh test` on it.
+  local tools=.venv-lock
+  [ -x "$tools/bin/uv" ] || { "$PYTHON" -m venv "$tools" && "$tools/bin/python" -m pip install -q "uv==$UV_VERSION"; }
+  local common=(--generate-hashes --python-version 3.11 --python-platform x86_64-manylinux_2_35
+                -c constraints.txt --custom-compile-command "bash bootstrap.sh lock" --quiet)
+  # uv does not read pip's configuration: the machine's wheel folder (the CPU torch) by hand.
+  [ -n "${PIP_FIND_LINKS:-}" ] && common+=(--find-links "$PIP_FIND_LINKS")
+  "$tools/bin/uv" pip compile pyproject.toml --extra dev --extra cluster "${common[@]}" \
+    -o requirements-dev-cluster.lock
+  # The smaller lock takes the larger one's versions, so the two never disagree.
+  "$tools/bin/uv" pip compile pyproject.toml --extra dev "${common[@]}" -c requirements-dev-cluster.lock \
+    -o requirements-dev.lock
+  echo "locks written: requirements-dev-cluster.lock, requirements-dev.lock (review the diff, then run the tests)"
+}
+
+case "${1:-setup}" in
+  lock) lock; exit 0 ;;
+esac
 ensure_libusb
 case "${1:-setup}" in
-  test) ensure_venv dev,cluster ;;
-  *) ensure_venv dev ;;
+  test) ensure_venv requirements-dev-cluster.lock ;;
+  *) ensure_venv requirements-dev.lock ;;
 esac
 export PATH="$PWD/.venv/bin:$PATH"
 
@@ -55,5 +83,5 @@ case "${1:-setup}" in
   setup) echo "environment ready: source .venv/bin/activate" ;;
   test) shift; ruff check . && exec python -m pytest -q "$@" ;;
   repro) shift; exec dvc repro "$@" ;;
-  *) echo "usage: bash bootstrap.sh [setup|test|repro]" >&2; exit 2 ;;
+  *) echo "usage: bash bootstrap.sh [setup|test|repro|lock]" >&2; exit 2 ;;
 esac

@@ -14,6 +14,7 @@ stages:
       - stages/synth.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/params_schema.py
@@ -33,6 +34,7 @@ stages:
       - stages/render.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/hardware.py
@@ -56,6 +58,7 @@ stages:
       - stages/shard.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/hardware.py
@@ -85,6 +88,7 @@ stages:
       - stages/train_seg.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/params_schema.py
@@ -121,6 +125,7 @@ stages:
       - stages/train_fit.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/params_schema.py
@@ -161,6 +166,8 @@ stages:
       - stages/evaluate.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
+      - dsq/environment.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/hardware.py
@@ -209,6 +216,8 @@ stages:
       - stages/grasp.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
+      - dsq/environment.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/hardware.py
@@ -257,6 +266,7 @@ stages:
       - stages/report.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/dispatch.py
       - dsq/config.py
       - dsq/errors.py
       - dsq/params_schema.py

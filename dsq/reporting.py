@@ -187,6 +187,24 @@ def _visibility_sentence(vis: dict[str, tuple[float, float]]) -> str:
                      for name, (with_, without) in vis.items()) + "."
 
 
+def _environment_section(ev: dict[str, Any], reports: Path) -> str:
+    """The package versions the evaluation ran with (and the grasp trials, where they differ)."""
+    versions = ev.get("environment", {})
+    grasp_path = reports / "grasp" / "metrics.json"
+    trials = _json(grasp_path).get("environment", {}) if grasp_path.is_file() else {}
+    names = sorted(set(versions) | set(trials), key=lambda n: (n not in ("python", "dsq"), n))
+    if not names:
+        return ""
+    lines = ["## Environment", "",
+             "The versions of the packages that shape the numbers (all of them are pinned in "
+             "`requirements-dev.lock`; `docs/environment.md`).", "",
+             "| package | evaluate | grasp |", "|---|---|---|"]
+    for name in names:
+        ours, theirs = versions.get(name, "–"), trials.get(name, "–")
+        lines.append(f"| {name} | {ours} | {theirs if trials else '–'} |")
+    return "\n".join(lines) + "\n"
+
+
 def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
@@ -313,7 +331,8 @@ The same for the twelve classes (Table 4.2 samples):
 
 Training ran on {fit.get('device', '?')} ({ev['hardware']}).
 """
-    metrics = {"train_seg": seg, "train_fit": fit, "evaluate": ev}
+    text += "\n" + _environment_section(ev, reports)
+    metrics = {"train_seg": seg, "train_fit": fit, "evaluate": ev, "environment": ev.get("environment", {})}
     if (reports / "grasp" / "metrics.json").is_file():
         grasp = _json(reports / "grasp" / "metrics.json")
         text += "\n" + grasp_section(grasp, _csv(reports / "grasp" / "summary.csv"),

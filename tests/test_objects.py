@@ -20,6 +20,7 @@ from dsq.objects.mesh_io import load_labelled_mesh
 from dsq.objects.primitives import (
     FAMILIES,
     Primitive,
+    arc_segments,
     closed_form_volume,
     grip_width,
     primitive_dsq,
@@ -178,6 +179,15 @@ def test_truncated_torus_canonical_frame() -> None:
     assert np.abs(v[:, 1]).max() <= 0.01 + 1e-9
     d = primitive_dsq(prim).named()
     assert d["b"] == pytest.approx(1 / R) and d["a3"] == pytest.approx(R * 0.4 * math.pi)
+
+
+@pytest.mark.parametrize("n, arc_angle", [(16, 0.5), (24, 0.8 * math.pi), (32, 1.7 * math.pi), (48, 2.0)])
+def test_torus_sweeps_the_arc_segments_asked_for(n, arc_angle) -> None:
+    """The sweep has arc_segments(n, θ) segments, whichever way manifold3d counts revolve()'s
+    segments (per arc before 4.0, per full circle since): (segments + 1) rings of n vertices."""
+    prim = Primitive("truncated_torus", {"ring_radius": 0.05, "tube_radius": 0.01, "arc_angle": arc_angle})
+    v, _ = manifold_arrays(primitive_manifold(prim, n))
+    assert len(v) == n * (arc_segments(n, arc_angle) + 1)
 
 
 def test_cone_tip_at_plus_z() -> None:

@@ -281,6 +281,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
     objects.csv, metrics.json, figures/} and return the metrics."""
     from dsq.atomic import atomic_dir, check_output_dir, write_json
+    from dsq.environment import package_versions
     from dsq.eval import figures, tables
     from dsq.eval.samples import test_samples
     from dsq.eval.thesis import load_thesis
@@ -329,6 +330,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
         "seconds": time.perf_counter() - started,  # the whole stage, figures included
         "workers": cfg["workers"],
         "hardware": describe(),
+        "environment": package_versions(),
         "profile": params.get("profile", ""),
     }
     write_json(metrics, out_dir / "metrics.json")

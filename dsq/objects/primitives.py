@@ -81,8 +81,28 @@ class PlacedPart:
 
 def arc_segments(circle_segments: int, angle: float) -> int:
     """Segments for an arc of ``angle`` radians at the angular resolution of a full circle of
-    ``circle_segments`` (manifold's revolve uses its count for any arc length)."""
+    ``circle_segments``."""
     return max(3, int(math.ceil(circle_segments * angle / (2.0 * math.pi) - 1e-9)))
+
+
+def _manifold_major() -> int:
+    from importlib.metadata import version
+
+    return int(version("manifold3d").split(".")[0])
+
+
+#: manifold3d < 4 reads revolve()'s count as the segments of the arc itself; 4.0 reads it as
+#: the segments of a full circle and scales it by the arc's angle.
+_REVOLVE_COUNTS_FULL_CIRCLE = _manifold_major() >= 4
+
+
+def revolve_count(segments: int, degrees: float) -> int:
+    """The ``circular_segments`` argument that makes manifold3d's ``revolve(…, degrees)``
+    sweep exactly ``segments`` segments, on manifold3d 3.x and 4.x alike."""
+    if not _REVOLVE_COUNTS_FULL_CIRCLE or degrees >= 360.0:
+        return segments
+    # 4.x takes ceil(count * degrees / 360): the largest count that gives `segments`.
+    return int(math.floor(segments * 360.0 / degrees))
 
 
 def primitive_manifold(prim: Primitive, circle_segments: int) -> mf.Manifold:
@@ -106,7 +126,7 @@ def primitive_manifold(prim: Primitive, circle_segments: int) -> mf.Manifold:
     solid = (
         mf.CrossSection.circle(tube, n)
         .translate((ring, 0.0))
-        .revolve(arc_segments(n, theta), math.degrees(theta))
+        .revolve(revolve_count(arc_segments(n, theta), math.degrees(theta)), math.degrees(theta))
         .rotate((0.0, 0.0, -math.degrees(theta) / 2.0))
     )
     to_canonical = np.array(

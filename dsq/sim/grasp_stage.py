@@ -312,6 +312,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     import pyarrow.parquet as pq
 
     from dsq.atomic import atomic_dir, atomic_file, check_output_dir, write_json
+    from dsq.environment import package_versions
     from dsq.eval.tables import write_csv
     from dsq.hardware import describe
     from dsq.nets.model_file import load_payload
@@ -359,6 +360,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
         "seconds": time.perf_counter() - started,
         "workers": cfg["workers"],
         "hardware": describe(),
+        "environment": package_versions(),
         "profile": params.get("profile", ""),
     }
     write_json(metrics, out_dir / "metrics.json")

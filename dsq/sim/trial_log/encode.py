@@ -2,17 +2,14 @@
 
 from __future__ import annotations
 
-import contextlib
 import json
 import math
-import platform
-from importlib import metadata as importlib_metadata
 from typing import Any, Sequence
 
 import numpy as np
 from scipy.spatial.transform import Rotation
 
-import dsq
+from dsq import environment
 from dsq.sim.trial_log.schema import _VERSIONED_PACKAGES, LOG_EPOCH_NS, TrialLogError
 
 # --------------------------------------------------------------------------------------------
@@ -163,8 +160,4 @@ def _grasp(value: Any, what: str) -> dict[str, Any]:
 def package_versions() -> dict[str, str]:
     """Versions of Python, dsq and the libraries a trial depends on (installed ones only),
     read from package metadata without importing them."""
-    versions = {"python": platform.python_version(), "dsq": dsq.__version__}
-    for name in _VERSIONED_PACKAGES:
-        with contextlib.suppress(importlib_metadata.PackageNotFoundError):
-            versions[name] = importlib_metadata.version(name)
-    return versions
+    return environment.package_versions(_VERSIONED_PACKAGES)
