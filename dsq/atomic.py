@@ -12,6 +12,8 @@ for the same folder removes those whose process is gone.
 from __future__ import annotations
 
 import contextlib
+import fcntl
+import hashlib
 import json
 import os
 import re
@@ -27,6 +29,7 @@ MARKER = ".dsq-output"
 """The file that marks a folder as written by dsq (JSON: ``{"writer": <stage>, …}``)."""
 
 _NOTE = "written by dsq; the next run of this stage replaces this folder"
+_RESULTS_NOTE = "a dsq results folder: dsq stages write their result files into it"
 
 
 class OutputError(DsqError):
@@ -75,7 +78,8 @@ def _read_marker(folder: Path) -> dict[str, Any] | None:
 def _write_marker(folder: Path, writer: str, owner: bool = False) -> None:
     """The marker; ``owner`` adds this host and process (temporary folders only: a finished
     output's marker is the same on every run, so the output's bytes are too)."""
-    data: dict[str, Any] = {"writer": writer, "note": _NOTE}
+    note = _RESULTS_NOTE if writer == RESULTS_WRITER else _NOTE
+    data: dict[str, Any] = {"writer": writer, "note": note}
     if owner:
         data.update(host=socket.gethostname(), pid=os.getpid())
     (folder / MARKER).write_text(json.dumps(data, sort_keys=True) + "\n")
@@ -84,6 +88,89 @@ def _write_marker(folder: Path, writer: str, owner: bool = False) -> None:
 def _fail(shown: str, problem: str, hint: str = "") -> OutputError:
     return OutputError(f"{shown}: {problem}; give --out an empty or new folder, "
                        f"or a folder an earlier run of this stage wrote{hint}")
+
+
+#: The writer named by the marker of a *results folder*: one that several stages write fixed
+#: file names into (``reports/``, ``reports/eval``, ``data/models``, …), as opposed to a folder
+#: that one stage replaces whole (:func:`atomic_dir`).
+RESULTS_WRITER = "results"
+
+# Held output locks, by resolved path: released when the process ends (flock), so a killed
+# run never leaves a folder locked.
+_LOCKS: dict[str, int] = {}
+
+
+def lock_output(final: str | Path) -> None:
+    """Hold an exclusive lock on the output path ``final`` for the rest of this process, or
+    raise :class:`OutputError` (one line) when another process holds it.
+
+    The lock is a file in the system's temporary folder named by a hash of the resolved
+    path, so nothing is written beside the user's files. Taking a lock this process already
+    holds is a no-op.
+    """
+    key = str(Path(os.path.abspath(final)).resolve())
+    if key in _LOCKS:
+        return
+    folder = Path(tempfile.gettempdir()) / "dsq-output-locks"
+    folder.mkdir(mode=0o1777, exist_ok=True)
+    name = folder / (hashlib.sha256(key.encode()).hexdigest()[:32] + ".lock")
+    fd = os.open(name, os.O_RDWR | os.O_CREAT, 0o666)
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except BlockingIOError:
+        os.close(fd)
+        raise OutputError(f"{Path(final).as_posix()}: another dsq run is writing this output now; "
+                          "wait for it to finish, or give another --out") from None
+    _LOCKS[key] = fd
+
+
+def claim_results_dir(folder: str | Path) -> Path:
+    """Check, before any work, that stages may write their fixed file names into ``folder``
+    and take its output lock (:func:`lock_output`); writes nothing (:func:`open_results_dir`
+    does, just before the first output). Allowed: a new or empty folder, or one with the
+    results marker; refused with :class:`OutputError`: a folder with files dsq did not write,
+    one that a stage replaces whole, a file. Returns ``folder``."""
+    folder = Path(folder)
+    check_output_dir(folder, RESULTS_WRITER)
+    lock_output(folder)
+    return folder
+
+
+def open_results_dir(folder: str | Path) -> Path:
+    """:func:`claim_results_dir`, then create ``folder`` if needed and give it the results
+    marker, so the next run may write into it again. Returns ``folder``."""
+    folder = claim_results_dir(folder)
+    created = [p for p in (folder, *Path(os.path.abspath(folder)).parents) if not os.path.lexists(p)]
+    folder.mkdir(parents=True, exist_ok=True)
+    # Folders made here are dsq's: the new parents too (reports/ for reports/train), so that
+    # a later stage may write into them.
+    for made in created:
+        _write_marker(Path(made), RESULTS_WRITER)
+    if _read_marker(folder) is None:
+        _write_marker(folder, RESULTS_WRITER)
+    return folder
+
+
+_PLAIN_NAME = re.compile(r"^[A-Za-z0-9_][A-Za-z0-9_.+@=, -]{0,99}$")
+
+
+def check_plain_name(name: Any, what: str) -> str:
+    """``name`` if it is a plain file name (letters, digits and ``_.+@=,-`` and spaces, 1–100
+    characters, not starting with a dot or a dash): no folder separator, no ``..``, nothing
+    hidden, so a path built from it stays in its folder. :class:`OutputError` otherwise."""
+    if not isinstance(name, str) or not _PLAIN_NAME.match(name) or name.endswith((" ", ".")):
+        raise OutputError(f"{what} {name!r} is not a plain name (letters, digits, '_.+@=,-' and spaces, "
+                          "at most 100, not starting with '.' or '-')")
+    return name
+
+
+def path_inside(folder: str | Path, name: str, what: str) -> Path:
+    """``folder / name`` after checking that ``name`` is a plain name and that the path
+    resolves directly inside ``folder`` (:class:`OutputError` otherwise)."""
+    path = Path(folder) / check_plain_name(name, what)
+    if path.resolve().parent != Path(folder).resolve():
+        raise OutputError(f"{what} {name!r} leads out of {Path(folder).as_posix()}")
+    return path
 
 
 def check_output_dir(final: str | Path, writer: str = "dsq") -> None:
@@ -198,6 +285,7 @@ def atomic_dir(final: str | Path, writer: str = "dsq") -> Iterator[Path]:
     """
     final = Path(final)
     check_output_dir(final, writer)
+    lock_output(final)
     final.parent.mkdir(parents=True, exist_ok=True)
     remove_stale_temps(final)
     tmp = Path(tempfile.mkdtemp(prefix=f".{final.name}.{os.getpid()}.", suffix=".tmp", dir=final.parent))

@@ -47,11 +47,38 @@ class _DuplicateKey(yaml.YAMLError):
         super().__init__(f"duplicate key '{key}' on line {line} (first on line {first})")
 
 
+#: Bounds of a params file, checked before anything is expanded: its size, how deep its
+#: mappings and lists nest, and how many values it holds once every alias is expanded (a YAML
+#: "billion laughs" of nested aliases is refused here rather than walked).
+MAX_PARAMS_BYTES = 1 << 20
+MAX_PARAMS_DEPTH = 32
+MAX_PARAMS_NODES = 100_000
+
+
+class _TooLarge(yaml.YAMLError):
+    """A params document beyond one of the bounds above."""
+
+
 class _UniqueKeyLoader(yaml.SafeLoader):
     """``yaml.SafeLoader`` that raises :class:`_DuplicateKey` instead of letting the last of
-    two equal keys win. Merge keys (``<<``) keep their usual overriding meaning."""
+    two equal keys win, and :class:`_TooLarge` for a document nested deeper than
+    :data:`MAX_PARAMS_DEPTH` or holding more than :data:`MAX_PARAMS_NODES` values with its
+    aliases expanded. Merge keys (``<<``) keep their usual overriding meaning."""
+
+    _depth = 0
+
+    def compose_node(self, parent: yaml.Node | None, index: Any) -> yaml.Node:
+        self._depth += 1
+        try:
+            if self._depth > MAX_PARAMS_DEPTH:
+                line = self.peek_event().start_mark.line + 1
+                raise _TooLarge(f"nested deeper than {MAX_PARAMS_DEPTH} levels (line {line})")
+            return super().compose_node(parent, index)
+        finally:
+            self._depth -= 1
 
     def construct_document(self, node: yaml.Node) -> Any:
+        _expanded_size(node, {})
         self._paths: dict[int, str] = {}
         self._index(node, "")
         return super().construct_document(node)
@@ -81,15 +108,43 @@ class _UniqueKeyLoader(yaml.SafeLoader):
         return super().construct_mapping(node, deep)
 
 
+def _expanded_size(node: yaml.Node, sizes: dict[int, int]) -> int:
+    """Values below ``node`` with every alias expanded; each distinct node is counted once
+    (``sizes`` memoises them), so the work is linear in the file, not in the expansion."""
+    known = sizes.get(id(node))
+    if known is not None:
+        return known
+    sizes[id(node)] = 0  # a recursive alias counts once
+    if isinstance(node, yaml.MappingNode):
+        total = 1 + sum(_expanded_size(k, sizes) + _expanded_size(v, sizes) for k, v in node.value)
+    elif isinstance(node, yaml.SequenceNode):
+        total = 1 + sum(_expanded_size(v, sizes) for v in node.value)
+    else:
+        total = 1
+    if total > MAX_PARAMS_NODES:
+        raise _TooLarge(f"holds more than {MAX_PARAMS_NODES} values once its aliases are expanded")
+    sizes[id(node)] = total
+    return total
+
+
 def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
-    """Read a params file; raise :class:`ParamError` when it is missing, not a mapping, or
-    has a key twice in one mapping."""
+    """Read a params file; raise :class:`ParamError` when it is missing, larger than
+    :data:`MAX_PARAMS_BYTES`, not UTF-8, not YAML, nested or expanded beyond the bounds above,
+    not a mapping, or has a key twice in one mapping."""
     path = Path(path)
     if not path.is_file():
         raise ParamError(f"{path}: params file not found")
+    with open(path, "rb") as handle:
+        raw = handle.read(MAX_PARAMS_BYTES + 1)
+    if len(raw) > MAX_PARAMS_BYTES:
+        raise ParamError(f"{path}: params file larger than {MAX_PARAMS_BYTES >> 20} MiB")
     try:
-        data = yaml.load(path.read_text(), Loader=_UniqueKeyLoader)
-    except _DuplicateKey as exc:
+        text = raw.decode("utf-8")
+    except UnicodeDecodeError as exc:
+        raise ParamError(f"{path}: not UTF-8 text (byte 0x{raw[exc.start]:02x} at offset {exc.start})") from None
+    try:
+        data = yaml.load(text, Loader=_UniqueKeyLoader)
+    except (_DuplicateKey, _TooLarge) as exc:
         raise ParamError(f"{path}: {exc}") from None
     except yaml.YAMLError as exc:
         first = str(exc).splitlines()[0] if str(exc) else "invalid YAML"

@@ -8,7 +8,7 @@ from pathlib import Path
 from typing import Any
 
 from dsq import params_schema
-from dsq.atomic import atomic_file, write_json
+from dsq.atomic import atomic_file, claim_results_dir, open_results_dir, write_json
 from dsq.config import validate
 from dsq.errors import DsqError
 from dsq.eval.figures import LABELS, TITLES
@@ -344,7 +344,9 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
 
 def run_report_stage(params: dict[str, Any], reports: Path, thesis_path: Path) -> dict[str, Any]:
     """Run stage ``report``: write ``reports/REPORT.md`` and ``reports/metrics.json``; returns the metrics."""
+    claim_results_dir(reports)  # a user's folder is refused before any work
     text, metrics = build_report(reports, thesis_path, params)
+    open_results_dir(reports)
     with atomic_file(reports / "REPORT.md") as tmp:
         tmp.write_text(text)
     write_json(metrics, reports / "metrics.json")

@@ -201,13 +201,13 @@ def test_truncated_and_odd_files(tmp_path: Path, points: np.ndarray) -> None:
     write_cloud_ply(ply, points)
     truncated = tmp_path / "truncated.ply"
     truncated.write_bytes(ply.read_bytes()[:300])
-    _raises(truncated, "unreadable PLY", read_cloud, truncated)
+    _raises(truncated, "truncated|unreadable PLY", read_cloud, truncated)
 
     pcd = tmp_path / "cloud.pcd"
     o3d.io.write_point_cloud(str(pcd), _o3d_cloud(points))
     cut = tmp_path / "cut.pcd"
     cut.write_bytes(pcd.read_bytes()[:400])
-    _raises(cut, "unreadable PCD", read_cloud, cut)
+    _raises(cut, "truncated PCD|unreadable PCD", read_cloud, cut)
     no_xyz = tmp_path / "rgb.pcd"
     no_xyz.write_text("VERSION 0.7\nFIELDS rgb\nSIZE 4\nTYPE F\nCOUNT 1\nWIDTH 1\nHEIGHT 1\nPOINTS 1\nDATA ascii\n1\n")
     _raises(no_xyz, "no x y z fields", read_cloud, no_xyz)
@@ -250,7 +250,7 @@ def test_validate_rejections(points: np.ndarray) -> None:
     _raises(src, "only 20 points; at least 50", validate_cloud, points[:20], source=src)
     assert len(validate_cloud(points[:20], min_points=10)) == 20
     _raises(src, "same location", validate_cloud, np.ones((100, 3)), source=src)
-    err = _raises(src, "millimetres; convert to metres", validate_cloud, points * 1000.0, source=src)
+    err = _raises(src, "looks like millimetres", validate_cloud, points * 1000.0, source=src)
     assert "199.8" in str(err)  # the extent, in the data's unit
     assert len(validate_cloud(points * 10.0)) == 200  # 2 m is still plausible
     _raises(None, "point cloud: only", validate_cloud, points[:5])
@@ -308,7 +308,7 @@ def test_far_outliers_are_not_called_millimetres(points: np.ndarray) -> None:
     assert "6 of 206 far points" in message and "remove outliers" in message
     # Millimetres (with a few far points too) are still called millimetres ...
     mm = points * 1000.0
-    _raises(None, "looks like millimetres; convert to metres", validate_cloud, np.vstack([mm, mm[:3] * 20.0]))
+    _raises(None, "looks like millimetres", validate_cloud, np.vstack([mm, mm[:3] * 20.0]))
     # ... and a 20 m room is neither: 20 m / 1000 = 2 cm would be an object, 8 m / 1000 not.
     room = rng.uniform(-4.0, 4.0, size=(500, 3))
     err = _raises(None, "crop the scan", validate_cloud, room)

@@ -55,13 +55,25 @@ def models(tmp_path_factory: pytest.TempPathFactory) -> Path:
     return folder
 
 
+def _box_view(eye: np.ndarray = np.zeros(3)) -> np.ndarray:
+    """The faces of a 6 × 4 × 10 cm box at (0, 0, 0.5), turned so that three of its faces are
+    seen, that face a camera at ``eye`` (3,): what that camera sees of it."""
+    from scipy.spatial.transform import Rotation
+
+    pose = np.eye(4)
+    pose[:3, :3] = Rotation.from_euler("xyz", [35, 40, 0], degrees=True).as_matrix()
+    pose[:3, 3] = [0.0, 0.0, 0.5]
+    box = trimesh.creation.box((0.06, 0.04, 0.10), transform=pose)
+    points, faces = trimesh.sample.sample_surface_even(box, 3000, seed=0)
+    facing = np.einsum("ij,ij->i", box.face_normals[faces], eye - points) > 0.0
+    return points[facing]
+
+
 @pytest.fixture(scope="module")
 def cloud(tmp_path_factory: pytest.TempPathFactory) -> Path:
-    """One side of a 6 × 4 × 10 cm box, as a camera would see it."""
-    box = trimesh.creation.box((0.06, 0.04, 0.10))
-    points, _ = trimesh.sample.sample_surface_even(box, 1500, seed=0)
+    """A 6 × 4 × 10 cm box as a camera at the origin sees it (three faces)."""
     path = tmp_path_factory.mktemp("cloud") / "box.ply"
-    write_cloud_ply(path, points[points[:, 0] > 0.0] + [0.0, 0.0, 0.5])
+    write_cloud_ply(path, _box_view())
     return path
 
 
@@ -278,7 +290,9 @@ def test_far_outliers_are_removed_and_counted(models: Path, cloud: Path, tmp_pat
     np.save(tmp_path / "dirty.npy", np.concatenate([points, outliers]))
     run = _recognise([str(tmp_path / "dirty.npy"), "--models", str(models), "--out", str(tmp_path / "o.json")])
     assert run.returncode == 0, run.stderr
-    assert f"removed {len(outliers)} of {len(points) + len(outliers)} points as outliers" in run.stderr
+    removed = int(run.stderr.split(" removed ")[1].split()[0])  # the injected ones, and a few edge points at most
+    assert len(outliers) <= removed <= len(outliers) + len(points) // 100, run.stderr
+    assert f" of {len(points) + len(outliers)} points as outliers" in run.stderr
     kept = _recognise([str(tmp_path / "dirty.npy"), "--models", str(models), "--keep-outliers"])
     assert kept.returncode == 2 and _one_line(kept.stderr), kept.stderr
     assert "outlier" in kept.stderr and "millimetres" not in kept.stderr
@@ -325,3 +339,303 @@ def test_a_read_only_output_folder_is_refused_before_any_work(cloud: Path, tmp_p
     err = capsys.readouterr().err
     assert status == 2 and _one_line(err) and "--out" in err and "Read-only file system" in err, err
     assert list(tmp_path.iterdir()) == []
+
+
+# --------------------------------------------------------------------------- the output rule
+
+_LIMIT_AS = 1 << 30  # 1 GiB of address space: a bomb case that allocated would fail, not pass
+_LIMIT_AS_TORCH = 6 << 30  # where torch and open3d load: their libraries alone map several GiB
+
+
+def _bounded(args: list[str], cwd: Path, limit: int = _LIMIT_AS) -> subprocess.CompletedProcess:
+    """``args`` in a child limited to ``limit`` bytes of address space and 60 s (the targets,
+    5 s and 1 GB of memory, are measured by benchmarks/safety.py)."""
+    import resource
+
+    def set_limit() -> None:
+        resource.setrlimit(resource.RLIMIT_AS, (limit, limit))
+
+    return subprocess.run(args, cwd=cwd, capture_output=True, text=True, timeout=60, preexec_fn=set_limit,
+                          env={**os.environ, "PYTHONPATH": str(ROOT)})
+
+
+def _user_folder(tmp_path: Path) -> tuple[Path, dict[str, bytes]]:
+    folder = tmp_path / "u"
+    folder.mkdir()
+    files = {"metrics.json": b"MY\n", "summary.csv": b"mine\n", "REPORT.md": b"my report\n",
+             "seg_metrics.json": b"MY\n"}
+    for name, data in files.items():
+        (folder / name).write_bytes(data)
+    return folder, files
+
+
+@pytest.mark.parametrize("stage, option", [("grasp", "--out"), ("evaluate", "--out"), ("report", "--reports"),
+                                           ("train_seg", "--reports"), ("train_fit", "--reports")])
+def test_no_stage_writes_into_a_users_folder(tmp_path: Path, stage: str, option: str) -> None:
+    folder, files = _user_folder(tmp_path)
+    run = _stage(stage, ["--params", str(ROOT / "profiles" / "tiny.yaml"), option, str(folder)], tmp_path)
+    assert run.returncode == 2 and _one_line(run.stderr) and "did not write" in run.stderr, run.stderr
+    assert {p.name: p.read_bytes() for p in folder.iterdir()} == files
+
+
+def test_a_results_folder_is_marked_and_used_again(tmp_path: Path) -> None:
+    from dsq.atomic import MARKER, OutputError, claim_results_dir, open_results_dir
+
+    made = open_results_dir(tmp_path / "reports" / "train")  # reports/ is new too: dsq's
+    assert (made / MARKER).is_file() and (tmp_path / "reports" / MARKER).is_file()
+    (made / "seg_metrics.json").write_text("{}")
+    claim_results_dir(made)  # an earlier run's folder: accepted
+    from dsq.atomic import atomic_dir
+
+    with atomic_dir(tmp_path / "objects", "synth") as tmp:
+        (tmp / "a.ply").write_text("x")
+    with pytest.raises(OutputError, match="written by dsq stage synth"):  # a stage's own folder is not one
+        claim_results_dir(tmp_path / "objects")
+
+
+@pytest.mark.parametrize("name", ["../../victim", "a/b", "..", ".hidden", "-rf", "x\ny", ""])
+def test_a_mesh_set_name_that_leaves_its_folder_is_refused(tmp_path: Path, name: str) -> None:
+    import yaml
+
+    params = load_params(ROOT / "profiles" / "tiny.yaml")
+    (tmp_path / "meshes").mkdir()
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "meshes" / "cube.stl")
+    params["grasp"]["mesh_sets"] = [{"folder": str(tmp_path / "meshes"), "name": name}]
+    (tmp_path / "p.yaml").write_text(yaml.safe_dump(params))
+    out = tmp_path / "deep" / "out"
+    run = _stage("grasp", ["--params", str(tmp_path / "p.yaml"), "--out", str(out)], tmp_path)
+    assert run.returncode == 2 and _one_line(run.stderr) and "not a plain name" in run.stderr, run.stderr
+    assert sorted(p.name for p in tmp_path.iterdir()) == ["meshes", "p.yaml"]
+
+
+def test_names_from_files_stay_in_their_folder(tmp_path: Path) -> None:
+    from dsq.atomic import OutputError, check_plain_name, path_inside
+    from dsq.sim.trial_objects import TrialObjectError, load_mesh_set
+
+    assert check_plain_name("banana-i2 v1.0", "name") == "banana-i2 v1.0"
+    for bad in ("../x", "a/b", "..", ".x", "-x", "x" * 101, "ends.", 3):
+        with pytest.raises(OutputError):
+            check_plain_name(bad, "name")
+    with pytest.raises(OutputError, match="leads out of"):
+        (tmp_path / "logs").mkdir()
+        (tmp_path / "logs" / "link.mcap").symlink_to(tmp_path / "elsewhere.mcap")
+        path_inside(tmp_path / "logs", "link.mcap", "trial log")
+    (tmp_path / "m").mkdir()
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "m" / ".hidden.stl")
+    trimesh.creation.box((0.05, 0.05, 0.05)).export(tmp_path / "m" / "-rf.stl")
+    with pytest.raises(TrialObjectError, match="not a plain name"):
+        load_mesh_set(tmp_path / "m")
+
+
+def test_two_runs_into_one_output_the_second_is_refused(tmp_path: Path) -> None:
+    from dsq.atomic import OutputError, lock_output
+
+    holder = subprocess.Popen([sys.executable, "-c", "import sys, time; from dsq.atomic import lock_output;"
+                               f"lock_output({str(tmp_path / 'out')!r}); print('held', flush=True); time.sleep(30)"],
+                              stdout=subprocess.PIPE, text=True, cwd=ROOT)
+    try:
+        assert holder.stdout.readline().strip() == "held"
+        with pytest.raises(OutputError, match="another dsq run is writing this output now"):
+            lock_output(tmp_path / "out")
+    finally:
+        holder.kill()
+        holder.wait()
+    lock_output(tmp_path / "out")  # released with its process
+    lock_output(tmp_path / "out")  # and held again by this one: a no-op
+
+
+# --------------------------------------------------------------------------- bounded inputs
+
+
+def _pcd(path: Path, declared: int, held: int, data: str = "ascii") -> Path:
+    header = (f"# .PCD v0.7\nVERSION 0.7\nFIELDS x y z\nSIZE 4 4 4\nTYPE F F F\nCOUNT 1 1 1\nWIDTH {declared}\n"
+              f"HEIGHT 1\nVIEWPOINT 0 0 0 1 0 0 0\nPOINTS {declared}\nDATA {data}\n")
+    rng = np.random.default_rng(0)
+    pts = rng.normal(size=(held, 3)) * 0.03 + [0, 0, 0.5]
+    if data == "ascii":
+        path.write_text(header + "".join(f"{x:.5f} {y:.5f} {z:.5f}\n" for x, y, z in pts))
+    else:
+        path.write_bytes(header.encode() + pts.astype("<f4").tobytes())
+    return path
+
+
+def _cloud_cases(tmp: Path) -> dict[str, tuple[Path, str]]:
+    npy_huge = tmp / "huge.npy"
+    with open(npy_huge, "wb") as handle:  # a 30-million-point header, 1 KB of data
+        np.lib.format.write_array_header_1_0(handle, {"descr": "<f8", "fortran_order": False,
+                                                      "shape": (30_000_000, 3)})
+        handle.write(b"\0" * 1024)
+    npy_short = tmp / "short.npy"
+    np.save(npy_short, np.zeros((2000, 3)))
+    npy_short.write_bytes(npy_short.read_bytes()[:5000])
+    ply = tmp / "lie.ply"
+    ply.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 100000000\nproperty float x\n"
+                    b"property float y\nproperty float z\nend_header\n" + b"\0" * 120)
+    ply_short = tmp / "short.ply"
+    ply_short.write_bytes(b"ply\nformat binary_little_endian 1.0\nelement vertex 2000\nproperty float x\n"
+                          b"property float y\nproperty float z\nend_header\n" + b"\0" * 1200)
+    return {
+        "pcd claims 1e8 points": (_pcd(tmp / "bomb.pcd", 100_000_000, 2), "declares 100,000,000 points"),
+        "pcd truncated ascii": (_pcd(tmp / "cut.pcd", 2000, 300), "truncated PCD"),
+        "pcd truncated binary": (_pcd(tmp / "cutb.pcd", 2000, 300, "binary"), "truncated PCD"),
+        "npy of 3e7 points": (npy_huge, "holds 30,000,000 points"),
+        "npy truncated": (npy_short, "truncated"),
+        "ply claims 1e8 points": (ply, "declares 100,000,000 points"),
+        "ply truncated": (ply_short, "truncated"),
+    }
+
+
+@pytest.mark.parametrize("case", ["pcd claims 1e8 points", "pcd truncated ascii", "pcd truncated binary",
+                                  "npy of 3e7 points", "npy truncated", "ply claims 1e8 points", "ply truncated"])
+def test_declared_sizes_are_checked_before_anything_is_allocated(tmp_path: Path, case: str) -> None:
+    path, expected = _cloud_cases(tmp_path)[case]
+    out = tmp_path / "o.json"
+    run = _bounded([sys.executable, "-m", "dsq", "recognise", str(path), "--out", str(out)], tmp_path)
+    assert run.returncode == 2 and _one_line(run.stderr) and expected in run.stderr, run.stderr
+    assert not out.exists()
+
+
+@pytest.mark.parametrize("case", ["aliases", "deep", "not utf-8", "too large"])
+def test_a_hostile_params_file_is_one_line(tmp_path: Path, case: str) -> None:
+    path = tmp_path / "p.yaml"
+    if case == "aliases":  # nine levels of nine aliases: 9^9 values once expanded, 3 KB on disk
+        lines = ["a0: &a0 [x, x, x, x, x, x, x, x, x]"]
+        lines += [f"a{i}: &a{i} [{', '.join([f'*a{i - 1}'] * 9)}]" for i in range(1, 10)]
+        path.write_text("\n".join(lines) + "\n")
+        expected = "once its aliases are expanded"
+    elif case == "deep":
+        path.write_text("seed: " + "[" * 20000 + "]" * 20000 + "\n")
+        expected = "nested deeper than"
+    elif case == "not utf-8":
+        path.write_bytes(b"seed: 0\nname: caf\xe9\n")
+        expected = "not UTF-8 text (byte 0xe9 at offset 17)"
+    else:
+        path.write_text("seed: 0\n" + "# padding\n" * 120_000)
+        expected = "larger than 1 MiB"
+    run = _bounded([sys.executable, "-m", "stages.synth", "--params", str(path), "--out", str(tmp_path / "o")],
+                   tmp_path)
+    assert run.returncode == 2 and _one_line(run.stderr) and expected in run.stderr, run.stderr
+    assert not (tmp_path / "o").exists()
+
+
+def test_params_with_a_few_aliases_still_load(tmp_path: Path) -> None:
+    path = tmp_path / "p.yaml"
+    path.write_text("base: &b {a: 1, b: [1, 2]}\nx: *b\ny: {<<: *b, a: 2}\n")
+    assert load_params(path) == {"base": {"a": 1, "b": [1, 2]}, "x": {"a": 1, "b": [1, 2]}, "y": {"a": 2, "b": [1, 2]}}
+
+
+def test_a_mesh_beyond_the_face_limit_is_refused_before_it_loads(tmp_path: Path) -> None:
+    from dsq.input_limits import MAX_MESH_FACES, InputSizeError, check_mesh_file
+    from dsq.sim.trial_objects import TrialObjectError, load_mesh_set
+
+    (tmp_path / "m").mkdir()
+    faces = MAX_MESH_FACES + 1
+    big = tmp_path / "m" / "big.stl"  # binary STL: 84 bytes + 50 per face
+    with open(big, "wb") as handle:
+        handle.write(b"\0" * 80 + np.uint32(faces).tobytes() + b"\0" * (50 * faces))
+    with pytest.raises(TrialObjectError, match=f"{faces:,} faces; meshes of at most {MAX_MESH_FACES:,}"):
+        load_mesh_set(tmp_path / "m")
+    lie = tmp_path / "lie.stl"
+    lie.write_bytes(b"\0" * 80 + np.uint32(10_000_000).tobytes() + b"\0" * 100)
+    with pytest.raises(InputSizeError, match="truncated binary STL"):
+        check_mesh_file(lie)
+    obj = tmp_path / "big.obj"
+    obj.write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\n" + "f 1 2 3\n" * faces)
+    with pytest.raises(InputSizeError, match="faces; meshes of at most"):
+        check_mesh_file(obj)
+    cube = trimesh.creation.box((0.05, 0.05, 0.05))
+    for suffix in (".stl", ".ply", ".obj"):
+        cube.export(tmp_path / f"cube{suffix}")
+        assert check_mesh_file(tmp_path / f"cube{suffix}") == 12
+
+
+# --------------------------------------------------------------------------- model files, beyond their format
+
+
+def test_nan_weights_are_refused_naming_the_tensor(models: Path, cloud: Path, tmp_path: Path) -> None:
+    for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
+        folder = _copy_models(models, tmp_path / name.replace(".", "_"))
+        payload = torch.load(folder / name, weights_only=True)
+        member = next(iter(payload["states"]))
+        key = next(k for k, v in payload["states"][member].items() if v.is_floating_point())
+        payload["states"][member][key] = torch.full_like(payload["states"][member][key], float("nan"))
+        torch.save(payload, folder / name)
+        with pytest.raises(ModelError, match=rf"weight {member}\.{key} holds NaN"):
+            load_payload(folder / name, kind)
+        run = _recognise([str(cloud), "--models", str(folder), "--viewpoint", "none"])
+        assert run.returncode == 2 and _one_line(run.stderr) and "NaN" in run.stderr, run.stderr
+
+
+def test_a_config_that_asks_for_huge_widths_is_refused_without_allocating(models: Path, cloud: Path,
+                                                                           tmp_path: Path) -> None:
+    folder = _copy_models(models, tmp_path / "m")
+    payload = torch.load(folder / "seg.pt", weights_only=True)
+    widths = [k for k, v in payload["config"].items() if isinstance(v, list) and v and isinstance(v[0], int)]
+    assert widths, payload["config"]
+    payload["config"][widths[0]] = [10**6 for _ in payload["config"][widths[0]]]
+    torch.save(payload, folder / "seg.pt")
+    run = _bounded([sys.executable, "-m", "dsq", "recognise", str(cloud), "--models", str(folder)], tmp_path,
+                   limit=_LIMIT_AS_TORCH)  # 10^6 widths would be terabytes
+    assert run.returncode == 2 and _one_line(run.stderr) and "weights do not fit" in run.stderr, run.stderr
+
+
+# --------------------------------------------------------------------------- viewpoints and units
+
+
+@pytest.mark.parametrize("viewpoint, expected", [
+    ("0,0,0.5", "inside the cloud"),            # the box's centre, outside the visible points' box
+    ("0,0,0.49", "inside the cloud"),
+    ("0,0,-1e300", "more than 100 m from the cloud"),
+    ("1e300,0,0", "more than 100 m from the cloud"),
+    ("0,0,150", "more than 100 m from the cloud"),
+])
+def test_a_viewpoint_that_cannot_have_seen_the_cloud_is_refused(models: Path, cloud: Path, viewpoint: str,
+                                                                expected: str) -> None:
+    run = _recognise([str(cloud), "--models", str(models), f"--viewpoint={viewpoint}"])
+    assert run.returncode == 2 and _one_line(run.stderr) and expected in run.stderr, run.stderr
+    assert "overflow" not in run.stderr.lower()
+
+
+def test_a_viewpoint_that_sees_the_points_edge_on_is_refused(tmp_path: Path) -> None:
+    from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
+
+    rng = np.random.default_rng(0)
+    patch = np.column_stack([rng.uniform(-0.05, 0.05, 2000), rng.uniform(-0.05, 0.05, 2000),
+                             0.5 + rng.normal(0, 0.001, 2000)])  # a 10 cm square seen from above, 1 mm noise
+    np.testing.assert_array_equal(check_viewpoint(patch, np.array([0.0, 0.0, 0.0])), 0.0)
+    with pytest.raises(ViewpointError, match="edge-on"):
+        check_viewpoint(patch, np.array([0.6, 0.0, 0.5]))  # in the patch's plane, beside it
+
+
+def test_the_true_viewpoint_is_accepted() -> None:
+    from dsq.cloud.viewpoint import check_viewpoint
+
+    for eye in ([0.0, 0.0, 0.0], [0.1, -0.05, 0.0], [-0.1, 0.1, 0.1]):
+        np.testing.assert_array_equal(check_viewpoint(_box_view(np.array(eye)), np.array(eye)), eye)
+
+
+@pytest.mark.parametrize("scale, expected", [(100.0, "centimetres (then"), (1e-3, "in kilometres"),
+                                             (1000.0, "looks like millimetres"), (75.0, "if it is in centimetres")])
+def test_clouds_in_other_units_get_a_hint(models: Path, cloud: Path, tmp_path: Path, scale: float,
+                                          expected: str) -> None:
+    from dsq.cloud.io import read_cloud
+
+    path = tmp_path / "scaled.ply"
+    write_cloud_ply(path, read_cloud(cloud) * scale)
+    run = _recognise([str(path), "--models", str(models), "--viewpoint", "none"])
+    assert run.returncode == 2 and _one_line(run.stderr) and expected in run.stderr, run.stderr
+
+
+def test_a_grasp_stage_without_sdsfn_writes_an_empty_comparison_table(tmp_path: Path) -> None:
+    from dsq.eval.tables import read_csv, write_csv
+    from dsq.sim.grasp_stage import COMPARISON_COLUMNS, summarise_trials
+
+    rows = [{"set": "thesis", "object": "mug", "method": m, "seed": k, "success": k % 2 == 0, "failure_stage": "",
+             "plan_ms": 1.0, "wall_s": 1.0} for m in ("gt", "hull") for k in range(4)]
+    per_object, failures, headline, comparisons = summarise_trials(rows, ["gt", "hull"])
+    assert comparisons == [] and set(headline["thesis"]) == {"gt", "hull"}
+    write_csv(comparisons, tmp_path / "comparisons.csv", columns=COMPARISON_COLUMNS)
+    assert (tmp_path / "comparisons.csv").read_text() == ",".join(COMPARISON_COLUMNS) + "\n"
+    assert read_csv(tmp_path / "comparisons.csv") == []
+    with pytest.raises(ValueError, match="no rows and no columns"):
+        write_csv([], tmp_path / "x.csv")

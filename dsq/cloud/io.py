@@ -26,6 +26,15 @@ import numpy as np
 
 from dsq.atomic import atomic_file
 from dsq.errors import DsqError
+from dsq.input_limits import (
+    MAX_CLOUD_BYTES,
+    MAX_CLOUD_POINTS,
+    InputSizeError,
+    check_npy_size,
+    check_ply_size,
+    count_lines,
+    ply_header,
+)
 
 #: Supported file extensions (lower case), in the order error messages list them.
 SUPPORTED_EXTENSIONS: tuple[str, ...] = (".ply", ".pcd", ".xyz", ".npy")
@@ -51,6 +60,10 @@ def _short(exc: BaseException) -> str:
 def _read_ply(path: Path) -> np.ndarray:
     import trimesh
 
+    declared = check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points")
+    fmt, _, length = ply_header(path)
+    if fmt == "ascii" and count_lines(path, length) < declared:
+        raise _fail(path, f"truncated PLY (declares {declared:,} points, holds fewer lines)")
     try:
         loaded = trimesh.load(str(path), file_type="ply", process=False)
     except Exception as exc:  # trimesh raises assorted types for malformed files
@@ -62,11 +75,12 @@ def _read_ply(path: Path) -> np.ndarray:
 
 
 def _pcd_header(path: Path) -> dict[str, list[str]]:
-    """The PCD header as keyword → tokens, up to and including DATA; {} if not a PCD."""
+    """The PCD header as keyword → tokens, up to and including DATA; {} if not a PCD. The
+    key ``_LENGTH`` holds the header's length in bytes."""
     header: dict[str, list[str]] = {}
     with open(path, "rb") as handle:
         for _ in range(64):
-            raw = handle.readline()
+            raw = handle.readline(4096)
             if not raw:
                 break
             line = raw.decode("ascii", errors="replace").strip()
@@ -75,8 +89,46 @@ def _pcd_header(path: Path) -> dict[str, list[str]]:
             key, *values = line.split()
             header[key.upper()] = values
             if key.upper() == "DATA":
+                header["_LENGTH"] = [str(handle.tell())]
                 break
     return header if "DATA" in header and "FIELDS" in header else {}
+
+
+def _pcd_declared(path: Path, header: dict[str, list[str]]) -> int:
+    """The points a PCD header declares, checked against the limit and the file's size."""
+    try:
+        declared = int(header["POINTS"][0]) if "POINTS" in header else \
+            int(header["WIDTH"][0]) * int(header["HEIGHT"][0])
+        sizes = [int(v) for v in header.get("SIZE", [])]
+        counts = [int(v) for v in header.get("COUNT", ["1"] * len(sizes))]
+    except (KeyError, IndexError, ValueError):
+        raise _fail(path, "unreadable PCD (POINTS, WIDTH/HEIGHT, SIZE or COUNT malformed)") from None
+    if declared < 0:
+        raise _fail(path, f"unreadable PCD (declares {declared} points)")
+    if declared > MAX_CLOUD_POINTS:
+        raise _fail(path, f"declares {declared:,} points; at most {MAX_CLOUD_POINTS:,} are read "
+                          "(downsample it first, e.g. with open3d's voxel_down_sample)")
+    start, total = int(header["_LENGTH"][0]), path.stat().st_size
+    point_bytes = sum(a * b for a, b in zip(sizes, counts))
+    kind = header["DATA"][0].lower() if header["DATA"] else ""
+    if kind == "ascii":
+        held = count_lines(path, start)
+        if held < declared and not (held == declared - 1 and total > start):  # no final newline
+            raise _fail(path, f"truncated PCD (declares {declared:,} points, holds {held:,} lines)")
+    elif kind == "binary" and total - start < declared * point_bytes:
+        raise _fail(path, f"truncated PCD ({total - start:,} data bytes; {declared:,} points need "
+                          f"{declared * point_bytes:,})")
+    elif kind == "binary_compressed":
+        with open(path, "rb") as handle:
+            handle.seek(start)
+            sizes_raw = handle.read(8)
+        if len(sizes_raw) < 8:
+            raise _fail(path, "truncated PCD (no compressed block)")
+        packed, unpacked = (int(v) for v in np.frombuffer(sizes_raw, "<u4"))
+        if unpacked != declared * point_bytes or packed > total - start - 8:
+            raise _fail(path, f"truncated or corrupt PCD (compressed block of {packed:,} bytes for "
+                              f"{unpacked:,}; {declared:,} points need {declared * point_bytes:,})")
+    return declared
 
 
 def pcd_viewpoint(path: str | Path) -> np.ndarray | None:
@@ -98,29 +150,30 @@ def pcd_viewpoint(path: str | Path) -> np.ndarray | None:
 
 
 def _read_pcd(path: Path) -> np.ndarray:
-    import open3d as o3d
-
     header = _pcd_header(path)
     if not header:
         raise _fail(path, "unreadable PCD (no FIELDS/DATA header)")
     fields = [f.lower() for f in header["FIELDS"]]
     if not {"x", "y", "z"} <= set(fields):
         raise _fail(path, f"PCD has no x y z fields (fields: {' '.join(fields)})")
-    try:
-        declared = int(header.get("POINTS", ["-1"])[0])
-    except ValueError:
-        declared = -1
+    declared = _pcd_declared(path, header)
+    import open3d as o3d  # after the header's checks: a bad file is refused before open3d loads
+
     with o3d.utility.VerbosityContextManager(o3d.utility.VerbosityLevel.Error):
         cloud = o3d.io.read_point_cloud(
             str(path), format="pcd", remove_nan_points=False, remove_infinite_points=False
         )
     points = np.asarray(cloud.points, dtype=np.float64).reshape(-1, 3)
-    if len(points) == 0 and declared != 0:
-        raise _fail(path, "unreadable PCD (truncated or corrupt data)")
+    if len(points) != declared:
+        raise _fail(path, f"unreadable PCD (declares {declared:,} points, {len(points):,} read: truncated or corrupt)")
     return points
 
 
 def _read_xyz(path: Path) -> np.ndarray:
+    lines = count_lines(path)
+    if lines > MAX_CLOUD_POINTS:
+        raise _fail(path, f"holds {lines:,} lines; at most {MAX_CLOUD_POINTS:,} points are read "
+                          "(downsample it first, e.g. with open3d's voxel_down_sample)")
     try:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")  # "input contained no data" for an empty file
@@ -138,6 +191,7 @@ def _read_npy(path: Path) -> np.ndarray:
     with open(path, "rb") as handle:
         if handle.read(6) != b"\x93NUMPY":
             raise _fail(path, "unreadable NPY (no NumPy file signature)")
+    check_npy_size(path, MAX_CLOUD_POINTS)
     try:
         data = np.load(path, allow_pickle=False)
     except ValueError as exc:
@@ -191,10 +245,15 @@ def read_cloud(path: str | Path) -> np.ndarray:
         raise _fail(path, f"cannot read ({_short(exc)})") from exc
     if size == 0:
         raise _fail(path, "file is empty (0 bytes)")
+    if size > MAX_CLOUD_BYTES:
+        raise _fail(path, f"{size >> 20} MiB; point-cloud files of at most {MAX_CLOUD_BYTES >> 20} MiB "
+                          f"({MAX_CLOUD_POINTS:,} points) are read")
     try:
         points = _READERS[suffix](path)
     except CloudError:
         raise
+    except InputSizeError as exc:
+        raise CloudError(str(exc)) from None
     except OSError as exc:
         raise _fail(path, f"cannot read ({_short(exc)})") from exc
     return np.ascontiguousarray(points, dtype=np.float64).reshape(-1, 3)
@@ -251,6 +310,10 @@ def _check_extent(points: np.ndarray, max_extent: float, source: str | Path | No
     extent = float(np.ptp(points, axis=0).max())
     if extent == 0.0:
         raise _fail(source, f"all {n} points are at the same location")
+    if extent < _MM_MIN_OBJECT / 2:
+        raise _fail(source, f"cloud extent {extent:.3g} m: smaller than any object dsq is built for "
+                            f"(1 cm or more); dsq reads metres: is the cloud in kilometres "
+                            f"(in metres it would be {1000 * extent:.3g} m across)?")
     if extent <= max_extent:
         return
     lo, hi = np.percentile(points, BULK_PERCENTILES, axis=0)
@@ -268,15 +331,20 @@ def _check_extent(points: np.ndarray, max_extent: float, source: str | Path | No
             f"far points (up to {distance:.3g} m from the centre; the 5th-95th percentiles span {bulk:.3g} m): "
             "they look like outliers; remove outliers or crop the scan to the object",
         )
-    if _MM_MIN_OBJECT <= bulk / 1000.0 <= max_extent:
+    mm = _MM_MIN_OBJECT <= bulk / 1000.0 <= max_extent
+    cm = _MM_MIN_OBJECT <= bulk / 100.0 <= 1.0
+    if mm:
+        other = f" or centimetres (then {bulk / 100.0:.3g} m)" if cm else ""
         raise _fail(
             source,
-            f"cloud extent {extent:.4g} exceeds the {max_extent:g} m limit; looks like millimetres; convert to metres",
+            f"cloud extent {extent:.4g} exceeds the {max_extent:g} m limit; dsq reads metres: looks like millimetres "
+            f"(then {bulk / 1000.0:.3g} m across){other}; convert to metres",
         )
+    hint = f"; or, if it is in centimetres (then {bulk / 100.0:.3g} m across), convert it to metres" if cm else ""
     raise _fail(
         source,
         f"cloud extent {extent:.4g} m exceeds the {max_extent:g} m limit (the 5th-95th percentiles span {bulk:.4g} m); "
-        "a single object's scan is needed: crop the scan to the object",
+        f"a single object's scan is needed: crop the scan to the object{hint}",
     )
 
 

@@ -25,7 +25,7 @@ from dsq.data.samples import canonicalise
 from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS
 from dsq.nets.device import select_device
 from dsq.nets.fit_loss import surface_radial_distance
-from dsq.nets.model_file import ModelError, load_payload, load_weights
+from dsq.nets.model_file import ModelError, build_checked, load_payload
 from dsq.nets.sdsfn import SDSFN, build_sdsfn
 from dsq.nets.segmentation import SegmentationNet, build_segmentation_net
 from dsq.seeding import rng_for
@@ -60,18 +60,19 @@ class Recogniser:
         seg_payload = load_payload(seg_path, "segmentation")
         fit_payload = load_payload(fit_path, "fitting")
         try:
-            seg = build_segmentation_net(seg_payload["config"])
-            seg_points = int(seg_payload["config"]["input_points"])
-            fit_config = fit_payload["config"]
-            members = {name: build_sdsfn(fit_config, spec["bending"]) for name, spec in fit_config["members"].items()}
+            seg_config, fit_config = seg_payload["config"], fit_payload["config"]
+            seg_points = int(seg_config["input_points"])
+            specs = {name: spec["bending"] for name, spec in fit_config["members"].items()}
             fit_points, noise = int(fit_config["input_points"]), float(fit_config["upsample_noise"])
         except (KeyError, TypeError, ValueError, AttributeError) as exc:
             raise ModelError(f"{models_dir}: model config is incomplete or malformed ({type(exc).__name__}: {exc})") from None
-        load_weights(seg, seg_payload["states"].get("net", {}), seg_path)
-        for name, net in members.items():
+        seg = build_checked(lambda: build_segmentation_net(seg_config), seg_payload["states"].get("net", {}), seg_path)
+        members = {}
+        for name, bending in specs.items():
             if name not in fit_payload["states"]:
                 raise ModelError(f"{fit_path}: no weights for member {name!r}")
-            load_weights(net, fit_payload["states"][name], fit_path)
+            members[name] = build_checked(lambda b=bending: build_sdsfn(fit_config, b), fit_payload["states"][name],
+                                          fit_path)
         fit = {name: net.to(dev).eval() for name, net in members.items()}
         return cls(seg.to(dev).eval(), seg_points, fit, fit_points, noise, dev)
 

@@ -280,7 +280,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
                        thesis_path: Path, root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
     objects.csv, metrics.json, figures/} and return the metrics."""
-    from dsq.atomic import atomic_dir, check_output_dir, write_json
+    from dsq.atomic import atomic_dir, check_output_dir, claim_results_dir, open_results_dir, write_json
     from dsq.environment import package_versions
     from dsq.eval import figures, tables
     from dsq.eval.samples import test_samples
@@ -291,7 +291,8 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     validate(params, FIELDS)
     Backend.from_params(params).check()  # backend ray without Ray: one line, before any work
     cfg = params["evaluate"]
-    check_output_dir(out_dir / "figures", "evaluate")  # a user's folder is refused before any work
+    claim_results_dir(out_dir)  # a user's folder is refused before any work
+    check_output_dir(out_dir / "figures", "evaluate")
     thesis = load_thesis(thesis_path)
     for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
@@ -309,7 +310,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
         "primitives": tables.summarise(rows, "primitives", [c for c in classes if c in FAMILIES]),
         "objects": tables.summarise(rows, "objects", classes),
     }
-    out_dir.mkdir(parents=True, exist_ok=True)
+    open_results_dir(out_dir)
     tables.write_predictions(rows, out_dir / "predictions.parquet")
     external_summary = tables.summarise(rows, "external", sorted({s.name for s in external}))
     for name, summary in {**summaries, "external": external_summary}.items():

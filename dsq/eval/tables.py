@@ -87,10 +87,15 @@ def summarise(rows: Sequence[dict[str, Any]], table: str, classes: Sequence[str]
     return out
 
 
-def write_csv(summary: Sequence[dict[str, Any]], path: Path) -> None:
-    """Write summary rows as CSV (floats with 6 significant digits)."""
+def write_csv(summary: Sequence[dict[str, Any]], path: Path, columns: Sequence[str] | None = None) -> None:
+    """Write summary rows as CSV (floats with 6 significant digits). ``columns`` name the
+    header (default: the first row's keys), so that a table with no rows is a header line."""
+    if columns is None:
+        if not summary:
+            raise ValueError(f"{path.name}: no rows and no columns to write")
+        columns = list(summary[0])
     buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(summary[0]), lineterminator="\n")
+    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
     writer.writeheader()
     for row in summary:
         writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})

@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import io
 from pathlib import Path
-from typing import Any
+from typing import Any, Callable
 
 import numpy as np
 import torch
@@ -22,6 +22,13 @@ from dsq.errors import DsqError
 FORMAT_VERSION = 2
 
 RETRAIN_HINT = "retrain it with `dvc repro train_seg train_fit`"
+
+#: The largest model or checkpoint file read (the shipped ones are a few MB; paper-profile
+#: models about 20 MB).
+MAX_MODEL_BYTES = 512 << 20
+#: The most points a model's config may ask its input to be resampled to (the paper profile
+#: uses 3000); a larger value would only allocate.
+MAX_INPUT_POINTS = 100_000
 
 
 class ModelError(DsqError):
@@ -72,6 +79,9 @@ def safe_load(path: Path, what: str = "model file") -> Any:
     path = Path(path)
     if not path.is_file():
         raise ModelError(f"{path}: {what} not found")
+    if path.stat().st_size > MAX_MODEL_BYTES:
+        raise ModelError(f"{path}: {path.stat().st_size >> 20} MiB, larger than any dsq {what} "
+                         f"({MAX_MODEL_BYTES >> 20} MiB at most)")
     try:
         return torch.load(path, map_location="cpu", weights_only=True)
     except Exception as exc:  # noqa: BLE001 - torch raises assorted types for hostile or broken files
@@ -104,7 +114,37 @@ def load_payload(path: Path, kind: str) -> dict[str, Any]:
                          for s in states.values()))
     if not layout_ok:
         raise ModelError(f"{path}: dsq {kind} model with a malformed payload (config or weights missing)")
+    for member, state in states.items():
+        for key, tensor in state.items():
+            if tensor.is_floating_point() and not bool(torch.isfinite(tensor).all()):
+                raise ModelError(f"{path}: weight {member}.{key} holds NaN or infinite values; {RETRAIN_HINT}")
+    points = payload["config"].get("input_points")
+    if points is not None and (not isinstance(points, int) or isinstance(points, bool)
+                               or not 1 <= points <= MAX_INPUT_POINTS):
+        raise ModelError(f"{path}: config input_points {points!r} is not an integer in [1, {MAX_INPUT_POINTS}]")
     return payload
+
+
+def build_checked(build: Callable[[], torch.nn.Module], state: dict[str, torch.Tensor], path: Path) -> torch.nn.Module:
+    """The network ``build()`` makes from a model file's config, with ``state`` loaded.
+
+    It is first built on torch's ``meta`` device, which allocates nothing, and its parameter
+    shapes are compared with the file's: a config that asks for other (say, huge) widths than
+    the weights have is one :class:`ModelError` line, before any memory is spent on it."""
+    try:
+        with torch.device("meta"):
+            probe = build()
+    except (KeyError, TypeError, ValueError, AttributeError, RuntimeError) as exc:
+        raise ModelError(f"{path}: model config is incomplete or malformed ({type(exc).__name__}: {exc})") from None
+    expected = {k: tuple(v.shape) for k, v in probe.state_dict().items()}
+    found = {k: tuple(v.shape) for k, v in state.items()}
+    if expected != found:
+        key = next((k for k in sorted(set(expected) | set(found)) if expected.get(k) != found.get(k)), "?")
+        raise ModelError(f"{path}: weights do not fit the network its config describes "
+                         f"({key}: config {expected.get(key, 'none')}, file {found.get(key, 'none')})")
+    net = build()
+    load_weights(net, state, path)
+    return net
 
 
 def load_weights(net: torch.nn.Module, state: dict[str, torch.Tensor], path: Path) -> None:

@@ -23,10 +23,11 @@ from typing import Any, Sequence
 import numpy as np
 
 from dsq import params_schema
+from dsq.atomic import path_inside
 from dsq.config import Field, validate
 from dsq.seeding import rng_for
 from dsq.sim.trial import FAILURE_STAGES, TrialSettings, trial_scene_config
-from dsq.sim.trial_stats import paired_comparison, wilson_interval
+from dsq.sim.trial_stats import PairedComparison, paired_comparison, wilson_interval
 from dsq.workers import Backend, run_in_workers
 
 FIELDS: list[Field] = params_schema.GRASP
@@ -171,7 +172,8 @@ def trial_jobs(objects: Sequence[Any], methods: Sequence[str], trials: int, seed
                 if method == "gt" and not obj.parts:
                     continue  # a mesh has no true parts to plan on
                 trial_id = f"{set_name}-{name}-{method}-{k:03d}"
-                jobs.append(TrialJob(trial_id, obj, method, placement_seed, str(log_dir / f"{trial_id}.mcap")))
+                log = path_inside(log_dir, f"{trial_id}.mcap", "trial log")  # never outside logs/
+                jobs.append(TrialJob(trial_id, obj, method, placement_seed, str(log)))
     return jobs
 
 
@@ -223,6 +225,10 @@ def _rate(sel: Sequence[dict[str, Any]]) -> dict[str, Any]:
     k = sum(bool(r["success"]) for r in sel)
     low, high = wilson_interval(k, len(sel))
     return {"successes": k, "trials": len(sel), "rate": k / len(sel), "wilson_low": low, "wilson_high": high}
+
+
+#: The columns of comparisons.csv: the set, then a PairedComparison's fields.
+COMPARISON_COLUMNS: tuple[str, ...] = ("set", *PairedComparison.__dataclass_fields__)
 
 
 def summarise_trials(rows: Sequence[dict[str, Any]], methods: Sequence[str]
@@ -285,6 +291,13 @@ def _mesh_sets(cfg: dict[str, Any]) -> list[dict[str, Any]]:
                 isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0
         if not ok:
             raise ParamError(f"params: 'grasp.mesh_sets[{i}]' must be {shape}, got {entry!r}")
+        if "name" in entry:  # it names trial ids and log files: a plain name only
+            from dsq.atomic import OutputError, check_plain_name
+
+            try:
+                check_plain_name(entry["name"], f"params: 'grasp.mesh_sets[{i}].name'")
+            except OutputError as exc:
+                raise ParamError(str(exc)) from None
     return sets
 
 
@@ -311,7 +324,14 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     import pyarrow as pa
     import pyarrow.parquet as pq
 
-    from dsq.atomic import atomic_dir, atomic_file, check_output_dir, write_json
+    from dsq.atomic import (
+        atomic_dir,
+        atomic_file,
+        check_output_dir,
+        claim_results_dir,
+        open_results_dir,
+        write_json,
+    )
     from dsq.environment import package_versions
     from dsq.eval.tables import write_csv
     from dsq.hardware import describe
@@ -323,13 +343,14 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     Backend.from_params(params).check()  # backend ray without Ray: one line, before any work
     cfg = params["grasp"]
     _mesh_sets(cfg)
-    check_output_dir(out_dir / "logs", "grasp")  # a user's folder is refused before any work
+    claim_results_dir(out_dir)  # a user's folder is refused before any work
+    check_output_dir(out_dir / "logs", "grasp")
     if any(m in ("sdsfn", "optim") for m in cfg["methods"]):
         for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
             load_payload(models_dir / name, kind)
     started = time.perf_counter()
     objects = trial_objects(params, root)
-    out_dir.mkdir(parents=True, exist_ok=True)
+    open_results_dir(out_dir)
     with atomic_dir(out_dir / "logs", "grasp") as logs:
         jobs = trial_jobs(objects, cfg["methods"], cfg["trials_per_object"], params["seed"], logs)
         rows = run_jobs(jobs, params, models_dir, progress)
@@ -343,7 +364,8 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
         pq.write_table(pa.Table.from_pylist(rows), tmp, compression="zstd")
     write_csv(per_object, out_dir / "summary.csv")
     write_csv(failures, out_dir / "failures.csv")
-    write_csv(comparisons, out_dir / "comparisons.csv")
+    # No sdsfn among the methods (or nothing beside it): a header line, no comparisons.
+    write_csv(comparisons, out_dir / "comparisons.csv", columns=COMPARISON_COLUMNS)
     success_bars(per_object, cfg["methods"], out_dir / "success.png")
     shown = pick_trial(rows)
     if shown is not None:

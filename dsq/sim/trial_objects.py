@@ -291,8 +291,20 @@ def load_mesh_set(folder: Path, scale: float = 1.0, name: str | None = None, thr
     files = sorted(p for p in folder.iterdir() if p.suffix.lower() in MESH_SUFFIXES)
     if not files:
         raise TrialObjectError(f"no {'/'.join(s[1:] for s in MESH_SUFFIXES)} meshes in {folder}")
+    from dsq.atomic import OutputError, check_plain_name
+    from dsq.input_limits import InputSizeError, check_mesh_file
+
+    try:
+        set_name = check_plain_name(name or folder.name, "mesh set name")
+    except OutputError as exc:
+        raise TrialObjectError(f"{exc}; give the set a 'name' in grasp.mesh_sets") from None
     objects = []
     for path in files:
+        try:  # names become trial ids and log file names; sizes are checked before loading
+            check_plain_name(path.stem, f"mesh file name in {folder}:")
+            check_mesh_file(path)
+        except (OutputError, InputSizeError) as exc:
+            raise TrialObjectError(str(exc)) from None
         try:
             mesh = trimesh.load(path, force="mesh")
         except Exception as exc:  # trimesh raises many kinds; one line is what users need
@@ -304,6 +316,6 @@ def load_mesh_set(folder: Path, scale: float = 1.0, name: str | None = None, thr
         if not 0.005 <= size <= 0.3:
             raise TrialObjectError(f"{path}: {size:.3g} m across after scale {scale:g}; expected 0.005-0.3 m (wrong scale?)")
         mesh.apply_translation(-0.5 * (mesh.vertices.min(axis=0) + mesh.vertices.max(axis=0)))
-        objects.append(TrialObject(path.stem, "user", name or folder.name, [], mesh, path.name, _extents(mesh),
+        objects.append(TrialObject(path.stem, "user", set_name, [], mesh, path.name, _extents(mesh),
                                    convex_pieces(mesh, threshold, max_hulls)))
     return objects
