@@ -221,6 +221,7 @@ stages:
       - dsq/config.py
       - dsq/errors.py
       - dsq/hardware.py
+      - dsq/input_limits.py
       - dsq/params_schema.py
       - dsq/seeding.py
       - dsq/workers.py
