@@ -253,7 +253,7 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
 ## How it was measured
 
 - **Samples.** Every test-split object ({ev['test_objects']} objects; splits are by object), seen
-  from {ev['views_per_object']} of its 16 rendered views chosen at random from the seed: the raw
+  from {ev['views_per_object']} of its {ev['views_rendered']} rendered views chosen at random from the seed: the raw
   partial cloud of one depth image with sensor noise, in the object's mesh frame. All methods
   see exactly the same samples.
 - **Metric.** Voxel IoU between the estimate (a union of DSQs) and the ground-truth mesh, on one
@@ -270,7 +270,7 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   position (`dsq/estimate/visibility.py`); for SDSFN and DSQNet, every part whose points cover an
   arc is also refined from a bent tube fitted to them, kept where the view's data terms are lower
   (`dsq/estimate/hypotheses.py`). *DSQNet*: the segmentation network, then SDSFN per part. *Multi-start
-  ICP*: the same segments, each matched against a library of exact primitive shapes (5 values
+  ICP*: the same segments, each matched against a library of exact primitive shapes ({ev['icp_values']} values
   per shape parameter per family, sized relative to the segment) by open3d point-to-plane ICP
   from several orientations; the highest fitness wins.
 - **Fitting loss.** Mean squared radial distance (cm², soft-capped at 5 cm) of the visible

@@ -9,6 +9,7 @@ from pathlib import Path
 import numpy as np
 import pyarrow.parquet as pq
 import pytest
+import yaml
 
 from dsq.config import load_params
 from dsq.data.schema import column_points, read_split
@@ -122,6 +123,13 @@ def test_report_matches_the_artifacts(tiny_repo: Path) -> None:
     assert f"**{ev['primitives']['iou_mean']['sdsfn']:.3f}**" in report
     assert f"**{ev['objects']['iou_mean']['icp']:.3f}**" in report
     assert "![IoU per class](eval/figures/iou_bars.png)" in report
+    # The profile's own settings, not the small profile's: tiny's ICP library has 3 values.
+    params = yaml.safe_load((tiny_repo / "params.yaml").read_text())
+    assert f"({params['evaluate']['icp']['values']} values\n  per shape parameter" in report
+    assert f"of its {params['render']['views']} rendered views" in report
+    # The environment the results were computed with, pinned by the lock.
+    assert metrics["environment"]["manifold3d"] == ev["environment"]["manifold3d"] == "3.5.5"
+    assert "## Environment" in report and "| torch | 2.13.0+cpu |" in report
 
 
 def test_evaluate_bad_inputs_get_one_line(tiny_repo: Path, tmp_path: Path) -> None:

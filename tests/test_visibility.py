@@ -90,14 +90,21 @@ def test_refinement_is_deterministic(view) -> None:
 @pytest.mark.parametrize("viewpoint,message", [
     ([np.nan, 0.0, 0.0], "finite"),
     ([0.2, 0.0, 0.0], "inside the cloud"),
-    ([0.2, 0.015, 0.0], "mm from a point"),
-    ([0.01, 0.03, 0.0], "beside or behind"),
+    ([0.2, 0.015, 0.0], "inside the cloud"),  # 5 mm off the 40 cm slab: within its hull's 20 mm margin
+    ([0.01, 0.035, 0.0], "beside or behind"),
 ])
 def test_impossible_viewpoints_are_refused(viewpoint, message) -> None:
     slab = np.random.default_rng(0).uniform([0.0, -0.01, -0.1], [0.4, 0.01, 0.1], size=(2000, 3))
     with pytest.raises(ViewpointError, match=message):
         check_viewpoint(slab, np.array(viewpoint))
     assert np.array_equal(check_viewpoint(slab, np.array([0.2, 0.0, 0.6])), [0.2, 0.0, 0.6])
+
+
+def test_a_viewpoint_near_a_point_of_a_small_cloud_is_refused() -> None:
+    """Where the hull's margin is under 1 cm (a cloud under 20 cm), the 1 cm rule still holds."""
+    patch = np.random.default_rng(0).uniform([-0.03, -0.03, 0.5], [0.03, 0.03, 0.5005], size=(800, 3))
+    with pytest.raises(ViewpointError, match="mm from a point"):
+        check_viewpoint(patch, np.array([0.0, 0.0, 0.492]))
 
 
 @pytest.mark.parametrize("text,message", [("1,2", "three"), ("a,b,c", "three numbers"), ("0,0,inf", "finite")])

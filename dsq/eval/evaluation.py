@@ -327,6 +327,8 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
         "samples": len(samples),
         "test_objects": len({s.object_id for s in samples}),
         "views_per_object": cfg["views_per_object"],
+        "views_rendered": params["render"]["views"],
+        "icp_values": cfg["icp"]["values"],
         "iou_resolution": cfg["iou_resolution"],
         "seconds": time.perf_counter() - started,  # the whole stage, figures included
         "workers": cfg["workers"],
