@@ -28,21 +28,21 @@ ensure_libusb() {
 }
 
 ensure_venv() {
-  # $1: the lock to install. The stamp names the lock and the hashes of it and pyproject.toml;
-  # a venv that holds the larger lock also serves the smaller one.
+  # $1: the lock to install. The stamp names the lock and the hash of it and pyproject.toml.
   local lock=$1
   if [ ! -x .venv/bin/python ]; then
     "$PYTHON" -m venv .venv
   fi
-  local stamp=.venv/.dsq-installed have want
-  have=$(cat "$stamp" 2>/dev/null || true)
-  want="$(cat "$lock" pyproject.toml | sha256sum | cut -d' ' -f1) $lock"
-  if [ "$lock" = requirements-dev.lock ] && [ "$have" = "$(cat requirements-dev-cluster.lock pyproject.toml \
-      | sha256sum | cut -d' ' -f1) requirements-dev-cluster.lock" ]; then
-    lock=requirements-dev-cluster.lock want=$have
+  # A venv that holds the larger lock exactly (the tests' one) also serves the smaller one.
+  if [ "$lock" = requirements-dev.lock ] && \
+      .venv/bin/python -m dsq.environment check requirements-dev-cluster.lock 2>/dev/null; then
+    lock=requirements-dev-cluster.lock
   fi
-  # Installed (again) when the lock changed or the venv has drifted from it.
-  if [ "$have" != "$want" ] || ! .venv/bin/python -m dsq.environment check "$lock" 2>/dev/null; then
+  local stamp=.venv/.dsq-installed want
+  want="$(cat "$lock" pyproject.toml | sha256sum | cut -d' ' -f1) $lock"
+  # Installed (again) when the lock or pyproject.toml changed, or the venv drifted from the lock.
+  if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ] || \
+      ! .venv/bin/python -m dsq.environment check "$lock" 2>/dev/null; then
     # Exactly the lock's files (every one hash-checked), then the project itself on top.
     .venv/bin/python -m pip install -q --require-hashes --no-deps -r "$lock"
     .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .

@@ -331,7 +331,6 @@ The same for the twelve classes (Table 4.2 samples):
 
 Training ran on {fit.get('device', '?')} ({ev['hardware']}).
 """
-    text += "\n" + _environment_section(ev, reports)
     metrics = {"train_seg": seg, "train_fit": fit, "evaluate": ev, "environment": ev.get("environment", {})}
     if (reports / "grasp" / "metrics.json").is_file():
         grasp = _json(reports / "grasp" / "metrics.json")
@@ -339,6 +338,7 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
                                      _csv(reports / "grasp" / "failures.csv"),
                                      _csv(reports / "grasp" / "comparisons.csv"), thesis)
         metrics["grasp"] = grasp
+    text += "\n" + _environment_section(ev, reports)
     return text, metrics
 
 

@@ -47,6 +47,20 @@ def test_profile_switch(tmp_path: Path) -> None:
         use("huge", tmp_path)
 
 
+def test_profile_switch_keeps_an_edited_params_file(tmp_path: Path) -> None:
+    (tmp_path / "profiles").mkdir()
+    for name in ("tiny", "small"):
+        (tmp_path / "profiles" / f"{name}.yaml").write_text(yaml.safe_dump({"profile": name, "seed": 1}))
+    use("small", tmp_path)
+    edited = (tmp_path / "params.yaml").read_text().replace("seed: 1", "seed: 7")
+    (tmp_path / "params.yaml").write_text(edited)
+    with pytest.raises(ParamError, match="differs from every profile"):
+        use("tiny", tmp_path)
+    assert (tmp_path / "params.yaml").read_text() == edited
+    use("tiny", tmp_path, force=True)
+    assert load_params(tmp_path / "params.yaml")["profile"] == "tiny"
+
+
 def test_profile_cli_error_is_one_line() -> None:
     run = subprocess.run([sys.executable, "-m", "dsq.profile", "use", "huge"], capture_output=True, text=True, cwd=ROOT)
     assert run.returncode == 2 and run.stderr.startswith("error: unknown profile") and run.stderr.count("\n") == 1
