@@ -28,6 +28,8 @@ __all__ = [
     "MAX_MESH_FACES",
     "InputSizeError",
     "check_mesh_file",
+    "check_npy_size",
+    "check_ply_size",
     "count_lines",
     "ply_header",
 ]
