@@ -40,14 +40,15 @@ ensure_venv() {
   fi
   local stamp=.venv/.dsq-installed want
   want="$(cat "$lock" pyproject.toml | sha256sum | cut -d' ' -f1) $lock"
-  # Installed (again) when the lock or pyproject.toml changed, or the venv drifted from the lock.
-  if [ "$(cat "$stamp" 2>/dev/null || true)" != "$want" ] || \
-      ! .venv/bin/python -m dsq.environment check "$lock" 2>/dev/null; then
-    # Exactly the lock's files (every one hash-checked), then the project itself on top.
-    .venv/bin/python -m pip install -q --require-hashes --no-deps -r "$lock"
-    .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
-    echo "$want" > "$stamp"
+  # Nothing to do when the stamp is current and the venv is exactly the lock.
+  if [ "$(cat "$stamp" 2>/dev/null || true)" = "$want" ] && \
+      .venv/bin/python -m dsq.environment check "$lock" 2>/dev/null; then
+    return
   fi
+  # Exactly the lock's files (every one hash-checked), then the project itself on top.
+  .venv/bin/python -m pip install -q --require-hashes --no-deps -r "$lock"
+  .venv/bin/python -m pip install -q --no-deps --no-build-isolation -e .
+  echo "$want" > "$stamp"
   # One line and exit 1 when anything installed still differs from the lock.
   .venv/bin/python -m dsq.environment check "$lock"
 }

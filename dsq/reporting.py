@@ -187,11 +187,11 @@ def _visibility_sentence(vis: dict[str, tuple[float, float]]) -> str:
                      for name, (with_, without) in vis.items()) + "."
 
 
-def _environment_section(ev: dict[str, Any], reports: Path) -> str:
-    """The package versions the evaluation ran with (and the grasp trials, where they differ)."""
+def _environment_section(ev: dict[str, Any], grasp: dict[str, Any]) -> str:
+    """The package versions the evaluation and the grasp trials (``grasp``: their metrics,
+    {} when they did not run) ran with."""
     versions = ev.get("environment", {})
-    grasp_path = reports / "grasp" / "metrics.json"
-    trials = _json(grasp_path).get("environment", {}) if grasp_path.is_file() else {}
+    trials = grasp.get("environment", {})
     names = sorted(set(versions) | set(trials), key=lambda n: (n not in ("python", "dsq"), n))
     if not names:
         return ""
@@ -338,7 +338,7 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
                                      _csv(reports / "grasp" / "failures.csv"),
                                      _csv(reports / "grasp" / "comparisons.csv"), thesis)
         metrics["grasp"] = grasp
-    text += "\n" + _environment_section(ev, reports)
+    text += "\n" + _environment_section(ev, metrics.get("grasp", {}))
     return text, metrics
 
 
