@@ -48,36 +48,17 @@ _PLY_TYPES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort"
               "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
 
 
-_OBJ_FACE = re.compile(b"\n(?=f[ \t])..")  # 3 bytes: the newline and "f" and its blank
-
-
 class InputSizeError(DsqError):
     """A file beyond a documented limit, or one that holds less than its header declares."""
 
 
 def count_lines(path: Path, start: int = 0) -> int:
-    """Lines of ``path`` from byte ``start`` on (a last line without a newline counts),
-    counted in 1 MiB blocks."""
-    newlines = _count_matches(path, re.compile(b"\n"), 1, start)
-    size = path.stat().st_size
-    if size > start:
-        with open(path, "rb") as handle:
-            handle.seek(size - 1)
-            newlines += handle.read(1) != b"\n"
-    return newlines
-
-
-def _count_matches(path: Path, pattern: re.Pattern[bytes], width: int, start: int = 0, tail: bytes = b"") -> int:
-    """Matches of ``pattern`` (each ``width`` bytes long) in ``path`` from byte ``start`` on,
-    read in 1 MiB blocks that overlap by ``width - 1`` bytes, so a match across two blocks
-    counts once; ``tail`` is what stands before ``start`` (``b"\\n"``: a line start)."""
+    """Newlines of ``path`` from byte ``start`` on, counted in 1 MiB blocks."""
     count = 0
     with open(path, "rb") as handle:
         handle.seek(start)
         while block := handle.read(1 << 20):
-            joined = tail + block
-            count += len(pattern.findall(joined))
-            tail = joined[len(joined) - (width - 1):] if width > 1 else b""
+            count += block.count(b"\n")
     return count
 
 
@@ -117,10 +98,6 @@ def check_ply_size(path: Path, element: str, limit: int, what: str) -> int:
         need = length + sum(n * size for n, size in elements.values() if size is not None)
         if all(size is not None for _, size in elements.values()) and path.stat().st_size < need:
             raise InputSizeError(f"{path}: truncated ({path.stat().st_size:,} bytes; its header declares {need:,})")
-    elif fmt == "ascii":  # one line per element entry
-        declared = sum(n for n, _ in elements.values())
-        if count_lines(path, length) < declared:
-            raise InputSizeError(f"{path}: truncated PLY (declares {declared:,} entries, holds fewer lines)")
     return count
 
 
@@ -164,15 +141,27 @@ def check_mesh_file(path: Path) -> int:
         with open(path, "rb") as handle:
             head = handle.read(4096)
         if head.lstrip().startswith(b"solid") and b"facet" in head:  # ASCII STL
-            faces = _count_matches(path, re.compile(b"facet normal"), 12)
+            faces = _count_token(path, b"facet normal")
         else:
             head = head[:84]
             faces = int(np.frombuffer(head[80:84], "<u4")[0]) if len(head) == 84 else 0
             if size < 84 + 50 * faces:
                 raise InputSizeError(f"{path}: truncated binary STL ({size:,} bytes for {faces:,} declared faces)")
     else:  # OBJ: one face per line that starts with "f"
-        faces = _count_matches(path, _OBJ_FACE, 3, tail=b"\n")
+        faces = _count_token(path, b"\nf ") + _count_token(path, b"\nf\t")
     if faces > MAX_MESH_FACES:
         raise InputSizeError(f"{path}: {faces:,} faces; meshes of at most {MAX_MESH_FACES:,} faces are read "
                              "(simplify it first, e.g. with open3d's simplify_quadric_decimation)")
     return faces
+
+
+def _count_token(path: Path, token: bytes) -> int:
+    """Occurrences of ``token`` in ``path`` (read in 1 MiB blocks, overlapping by its length;
+    a token at the very start counts when it begins with a newline)."""
+    count, tail = 0, b"\n"
+    with open(path, "rb") as handle:
+        while block := handle.read(1 << 20):
+            joined = tail + block
+            count += joined.count(token)
+            tail = joined[-(len(token) - 1):] if len(token) > 1 else b""
+    return count

@@ -10,9 +10,8 @@ import trimesh
 
 from dsq.cloud.io import write_cloud_ply
 from dsq.input_limits import (
-    _OBJ_FACE,
     InputSizeError,
-    _count_matches,
+    _count_token,
     check_mesh_file,
     check_npy_size,
     check_ply_size,
@@ -54,7 +53,7 @@ def test_counts_cross_block_boundaries(tmp_path: Path) -> None:
     path = tmp_path / "t.obj"
     head = b"#" * ((1 << 20) - 2) + b"\n"  # the next "\nf " straddles the block boundary
     path.write_bytes(head + b"f 1 2 3\n" * 3 + b"v 0 0 0\n")
-    assert _count_matches(path, _OBJ_FACE, 3, tail=b"\n") == 3
+    assert _count_token(path, b"\nf ") == 3
     assert count_lines(path) == 5 and count_lines(path, len(head)) == 4
     assert check_mesh_file(path) == 3
 

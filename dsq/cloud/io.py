@@ -33,6 +33,7 @@ from dsq.input_limits import (
     check_npy_size,
     check_ply_size,
     count_lines,
+    ply_header,
 )
 
 #: Supported file extensions (lower case), in the order error messages list them.
@@ -59,7 +60,10 @@ def _short(exc: BaseException) -> str:
 def _read_ply(path: Path) -> np.ndarray:
     import trimesh
 
-    check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points")
+    declared = check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points")
+    fmt, _, length = ply_header(path)
+    if fmt == "ascii" and count_lines(path, length) < declared:
+        raise _fail(path, f"truncated PLY (declares {declared:,} points, holds fewer lines)")
     try:
         loaded = trimesh.load(str(path), file_type="ply", process=False)
     except Exception as exc:  # trimesh raises assorted types for malformed files
@@ -109,7 +113,7 @@ def _pcd_declared(path: Path, header: dict[str, list[str]]) -> int:
     kind = header["DATA"][0].lower() if header["DATA"] else ""
     if kind == "ascii":
         held = count_lines(path, start)
-        if held < declared:
+        if held < declared and not (held == declared - 1 and total > start):  # no final newline
             raise _fail(path, f"truncated PCD (declares {declared:,} points, holds {held:,} lines)")
     elif kind == "binary" and total - start < declared * point_bytes:
         raise _fail(path, f"truncated PCD ({total - start:,} data bytes; {declared:,} points need "
