@@ -14,9 +14,10 @@ stages:
       - stages/synth.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/params_schema.py
       - dsq/seeding.py
       - dsq/objects
@@ -34,9 +35,10 @@ stages:
       - stages/render.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/hardware.py
       - dsq/params_schema.py
       - dsq/seeding.py
@@ -58,9 +60,10 @@ stages:
       - stages/shard.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/hardware.py
       - dsq/params_schema.py
       - dsq/seeding.py
@@ -88,9 +91,10 @@ stages:
       - stages/train_seg.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/params_schema.py
       - dsq/seeding.py
       - dsq/data
@@ -125,14 +129,15 @@ stages:
       - stages/train_fit.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/params_schema.py
       - dsq/seeding.py
       - dsq/cloud
       - dsq/data
-      - dsq/eval
+      - dsq/metrics
       - dsq/nets
       - dsq/objects
       - dsq/shape
@@ -160,31 +165,33 @@ stages:
   evaluate:
     cmd: >-
       python -m stages.evaluate --params params.yaml --objects data/objects --views data/views
-      --models data/models --thesis references/thesis.yaml --out reports/eval
+      --models data/models --out reports/eval
     deps:
       - stages/__init__.py
       - stages/evaluate.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/config.py
       - dsq/dispatch.py
       - dsq/environment.py
-      - dsq/config.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/hardware.py
+      - dsq/methods.py
       - dsq/params_schema.py
       - dsq/seeding.py
+      - dsq/tables.py
       - dsq/workers.py
       - dsq/workers_ray.py
       - dsq/cloud
       - dsq/data
       - dsq/estimate
       - dsq/eval
+      - dsq/metrics
       - dsq/nets
       - dsq/objects
       - dsq/render
       - dsq/shape
-      - dsq/visualise.py
-      - references/thesis.yaml
       - data/objects
       - data/views
       - data/models/seg.pt
@@ -193,6 +200,7 @@ stages:
       - seed
       - synth.classes
       - render
+      - estimate
       - evaluate
     outs:
       - reports/eval/predictions.parquet
@@ -201,8 +209,6 @@ stages:
       - reports/eval/objects.csv:
           cache: false
       - reports/eval/external.csv:
-          cache: false
-      - reports/eval/figures:
           cache: false
     metrics:
       - reports/eval/metrics.json:
@@ -216,32 +222,36 @@ stages:
       - stages/grasp.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/config.py
       - dsq/dispatch.py
       - dsq/environment.py
-      - dsq/config.py
       - dsq/errors.py
+      - dsq/fields.py
       - dsq/hardware.py
       - dsq/input_limits.py
+      - dsq/methods.py
       - dsq/params_schema.py
       - dsq/seeding.py
+      - dsq/tables.py
       - dsq/workers.py
       - dsq/workers_ray.py
       - dsq/cloud
       - dsq/data
       - dsq/estimate
-      - dsq/eval
       - dsq/grasp
       - dsq/nets
       - dsq/objects
       - dsq/render
       - dsq/shape
       - dsq/sim
-      - dsq/visualise.py
+      - dsq/trial_log
+      - dsq/trials
       - data/models/seg.pt
       - data/models/fit.pt
     params:
       - seed
       - render
+      - estimate
       - grasp
     outs:
       - reports/grasp/trials.parquet
@@ -252,53 +262,59 @@ stages:
           cache: false
       - reports/grasp/comparisons.csv:
           cache: false
-      - reports/grasp/success.png:
-          cache: false
-      - reports/grasp/trial.png:
-          cache: false
     metrics:
       - reports/grasp/metrics.json:
           cache: false
 
   report:
-    cmd: python -m stages.report --params params.yaml --reports reports --thesis references/thesis.yaml
+    cmd: >-
+      python -m stages.report --params params.yaml --reports reports --thesis references/thesis.yaml
+      --objects data/objects --views data/views
     deps:
       - stages/__init__.py
       - stages/report.py
       - dsq/__init__.py
       - dsq/atomic.py
-      - dsq/dispatch.py
       - dsq/config.py
+      - dsq/dispatch.py
+      - dsq/environment.py
       - dsq/errors.py
+      - dsq/fields.py
+      - dsq/methods.py
       - dsq/params_schema.py
-      - dsq/reporting.py
       - dsq/seeding.py
-      - dsq/eval
+      - dsq/tables.py
+      - dsq/visualise.py
+      - dsq/grasp
       - dsq/objects
       - dsq/render
+      - dsq/report
       - dsq/shape
-      - dsq/sim/__init__.py
-      - dsq/sim/grasp_report.py
-      - dsq/visualise.py
+      - dsq/trial_log
       - references/thesis.yaml
+      - data/objects
+      - data/views
       - reports/train/seg_metrics.json
       - reports/train/fit_metrics.json
       - reports/eval/metrics.json
+      - reports/eval/predictions.parquet
       - reports/eval/primitives.csv
       - reports/eval/objects.csv
       - reports/eval/external.csv
-      - reports/eval/figures
       - reports/grasp/metrics.json
+      - reports/grasp/trials.parquet
+      - reports/grasp/logs
       - reports/grasp/summary.csv
       - reports/grasp/failures.csv
       - reports/grasp/comparisons.csv
-      - reports/grasp/success.png
-      - reports/grasp/trial.png
     params:
       - profile
       - seed
+      - report
     outs:
       - reports/REPORT.md:
+          cache: false
+      - reports/figures:
           cache: false
     metrics:
       - reports/metrics.json:

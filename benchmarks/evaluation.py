@@ -30,8 +30,8 @@ def main() -> None:
     if args.workers is not None:
         params["evaluate"]["workers"] = args.workers
     with tempfile.TemporaryDirectory() as tmp:
-        metrics = run_evaluate_stage(params, Path("data/objects"), Path("data/views"), Path("data/models"), Path(tmp) / "eval",
-                           Path("references/thesis.yaml"))
+        metrics = run_evaluate_stage(params, Path("data/objects"), Path("data/views"), Path("data/models"),
+                                     Path(tmp) / "eval")
     print(json.dumps({
         "profile": params.get("profile"),
         "stage_seconds": round(metrics["seconds"], 1),

@@ -23,6 +23,7 @@ import time  # noqa: E402
 import numpy as np  # noqa: E402
 
 from dsq.grasp.hand import load_panda_hand  # noqa: E402
+from dsq.grasp.planner import PlannerSettings  # noqa: E402
 from dsq.grasp.selection import plan_grasps  # noqa: E402
 from dsq.hardware import describe  # noqa: E402
 from dsq.objects.synthesis import CLASSES, generate_object  # noqa: E402
@@ -32,9 +33,10 @@ from dsq.shape.surface import dsq_mesh  # noqa: E402
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--objects", type=int, default=5, help="instances per class (default 5)")
-    parser.add_argument("--samples", type=int, default=300)
-    parser.add_argument("--max-checked", type=int, default=200)
+    parser.add_argument("--samples", type=int, default=PlannerSettings.samples)
+    parser.add_argument("--max-checked", type=int, default=PlannerSettings.max_checked)
     args = parser.parse_args()
+    settings = PlannerSettings(samples=args.samples, max_checked=args.max_checked)
 
     scenes = []
     for cls in CLASSES:
@@ -45,14 +47,14 @@ def main() -> None:
     load_panda_hand()
     up = np.array([0.0, 0.0, 1.0])
     for _, parts, table in scenes[:3]:
-        plan_grasps(parts, table, up, np.random.default_rng(0), args.samples, max_checked=args.max_checked)
+        plan_grasps(parts, table, up, np.random.default_rng(0), settings)
 
     per_class: dict[str, list[float]] = {}
     found: list[int] = []
     for i, (cls, parts, table) in enumerate(scenes):
         rng = np.random.default_rng(i)
         began = time.perf_counter()
-        grasps = plan_grasps(parts, table, up, rng, args.samples, max_checked=args.max_checked)
+        grasps = plan_grasps(parts, table, up, rng, settings)
         per_class.setdefault(cls, []).append((time.perf_counter() - began) * 1000)
         found.append(len(grasps))
     every = [t for times in per_class.values() for t in times]

@@ -1,7 +1,7 @@
 """How the trials' success depends on the grip force and the finger friction: an ablation of
 the physics, run on the stage's code path (not a default of the stage).
 
-    python -m benchmarks.grasp_physics [--params params.yaml] [--methods sdsfn,gt] [--trials 3]
+    python -m benchmarks.grasp_physics [--params params.yaml] [--methods dsqnet_vis,gt] [--trials 3]
                                        [--objects snack_box,cube,...] [--workers 2]
 
 Runs ``--trials`` trials of every Table 4.3 object (the stage's YCB-sized instances and
@@ -24,11 +24,12 @@ from pathlib import Path
 import yaml
 
 from dsq.hardware import describe
-from dsq.sim.grasp_stage import run_jobs, trial_jobs
 from dsq.sim.physics import GRIP_FORCE, SLIDING_FRICTION, TrialPhysics
-from dsq.sim.trial import FAILURE_STAGES
-from dsq.sim.trial_objects import THESIS_OBJECTS, thesis_instances
-from dsq.sim.trial_stats import paired_comparison
+from dsq.trials.grasp_stage import GraspSettings, run_jobs, trial_jobs
+from dsq.trials.trial import FAILURE_STAGES
+from dsq.trials.trial_objects import THESIS_OBJECTS, thesis_instances
+from dsq.trials.trial_stats import paired_comparison
+from dsq.workers import Backend
 
 SETTINGS = {
     f"{GRIP_FORCE:g} N, mu {SLIDING_FRICTION:g} (default)": TrialPhysics(),
@@ -41,7 +42,7 @@ SETTINGS = {
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--methods", default="sdsfn,gt", help="comma-separated (default sdsfn,gt)")
+    parser.add_argument("--methods", default="dsqnet_vis,gt", help="comma-separated (default dsqnet_vis,gt)")
     parser.add_argument("--trials", type=int, default=3, help="trials per object, method and setting (default 3)")
     parser.add_argument("--objects", default=",".join(THESIS_OBJECTS), help="comma-separated Table 4.3 objects")
     parser.add_argument("--workers", type=int, default=2)
@@ -60,7 +61,7 @@ def main() -> None:
             folder.mkdir()
             jobs += [dataclasses.replace(j, physics=physics, trial_id=f"{name}|{j.trial_id}")
                      for j in trial_jobs(objects, methods, args.trials, params["seed"], folder)]
-        for row in run_jobs(jobs, params, Path("data/models")):
+        for row in run_jobs(jobs, GraspSettings.from_params(params), Backend.from_params(params), Path("data/models")):
             setting, _ = row["trial_id"].split("|", 1)
             rows.append({**row, "setting": setting})
     report: dict = {"trials": len(rows), "seconds": round(time.perf_counter() - started, 1), "settings": {}}

@@ -7,7 +7,7 @@ cost of a training step at the paper profile's network sizes (for docs/performan
                                  [--paper-device cpu|cuda]
 
 (a) Ray (needs ``pip install -e ".[cluster]"``): real pick-and-place trials through stage
-``grasp``'s code path (:func:`dsq.sim.grasp_stage.trial_jobs` + ``run_jobs`` with
+``grasp``'s code path (:func:`dsq.trials.grasp_stage.trial_jobs` + ``run_jobs`` with
 ``cluster.backend: ray``), methods ``gt`` and ``obb`` (no trained models needed), on a local
 Ray instance of this machine's cores. For each worker count a fresh instance, then a
 warm-up run on another object (so every worker process has imported the simulator, and no
@@ -48,8 +48,9 @@ METHODS = ["gt", "obb"]
 
 def _trial_rate(params: dict[str, Any], objects: list[str], warm_object: str, trials: int,
                 workers_list: list[int]) -> dict[str, Any]:
-    from dsq.sim.grasp_stage import run_jobs, trial_jobs
-    from dsq.sim.trial_objects import thesis_instances
+    from dsq.trials.grasp_stage import GraspSettings, run_jobs, trial_jobs
+    from dsq.trials.trial_objects import thesis_instances
+    from dsq.workers import Backend
     from dsq.workers_ray import import_ray
 
     ray = import_ray()
@@ -70,11 +71,12 @@ def _trial_rate(params: dict[str, Any], objects: list[str], warm_object: str, tr
                 logs = Path(scratch, f"w{workers}")
                 (logs / "warm").mkdir(parents=True)
                 began = time.perf_counter()
-                run_jobs(trial_jobs(warm, METHODS, max(workers, 1), seed, logs / "warm"), run, Path("data/models"))
+                run_jobs(trial_jobs(warm, METHODS, max(workers, 1), seed, logs / "warm"), GraspSettings.from_params(run),
+                         Backend.from_params(run), Path("data/models"))
                 warm_s = time.perf_counter() - began
                 jobs = trial_jobs(timed, METHODS, trials, seed, logs)
                 began = time.perf_counter()
-                rows = run_jobs(jobs, run, Path("data/models"))
+                rows = run_jobs(jobs, GraspSettings.from_params(run), Backend.from_params(run), Path("data/models"))
                 seconds = time.perf_counter() - began
             finally:
                 ray.shutdown()

@@ -1,6 +1,6 @@
 """Whole pick-and-place trial wall time: seconds per trial of stage ``grasp``'s code path.
 
-    python -m benchmarks.trials [--params params.yaml] [--methods sdsfn,gt] [--trials 1]
+    python -m benchmarks.trials [--params params.yaml] [--methods dsqnet_vis,gt] [--trials 1]
                                 [--objects snack_box,cube,...]
 
 Runs ``--trials`` trials of every Table 4.3 object (default: all of them) for each method,
@@ -24,14 +24,15 @@ import numpy as np
 import yaml
 
 from dsq.hardware import describe
-from dsq.sim.grasp_stage import run_jobs, trial_jobs
-from dsq.sim.trial_objects import THESIS_OBJECTS, thesis_instances
+from dsq.trials.grasp_stage import GraspSettings, run_jobs, trial_jobs
+from dsq.trials.trial_objects import THESIS_OBJECTS, thesis_instances
+from dsq.workers import Backend
 
 
 def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=Path("params.yaml"))
-    parser.add_argument("--methods", default="sdsfn,gt", help="comma-separated (default sdsfn,gt)")
+    parser.add_argument("--methods", default="dsqnet_vis,gt", help="comma-separated (default dsqnet_vis,gt)")
     parser.add_argument("--trials", type=int, default=1, help="trials per object and method (default 1)")
     parser.add_argument("--objects", default=",".join(THESIS_OBJECTS), help="comma-separated Table 4.3 objects")
     args = parser.parse_args()
@@ -43,7 +44,7 @@ def main() -> None:
     with tempfile.TemporaryDirectory() as logs:
         jobs = trial_jobs(objects, methods, args.trials, params["seed"], Path(logs))
         started = time.perf_counter()
-        rows = run_jobs(jobs, params, Path("data/models"))
+        rows = run_jobs(jobs, GraspSettings.from_params(params), Backend.from_params(params), Path("data/models"))
         total = time.perf_counter() - started
     report: dict = {"trials": len(rows), "seconds": round(total, 1)}
     for method in methods:

@@ -26,8 +26,8 @@ from benchmarks.data_pipeline import hardware
 from dsq.estimate.hypotheses import refine_with_hypotheses
 from dsq.estimate.recognition import Recogniser
 from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS, VisibilityWeights
-from dsq.eval.iou import iou_dsqs_mesh
 from dsq.eval.samples import test_samples
+from dsq.metrics.iou import iou_dsqs_mesh
 from dsq.objects.primitives import FAMILIES
 
 

@@ -27,6 +27,7 @@ import numpy as np
 from dsq.cloud.io import check_points, pcd_viewpoint, prepare_cloud, read_cloud
 from dsq.errors import DsqError
 from dsq.outputs import OutputSet
+from dsq.seeding import rng_for
 
 
 class UsageError(DsqError):
@@ -186,12 +187,14 @@ def grasp_command(args: argparse.Namespace) -> int:
     outputs.add("--out", args.out, (".json",))
     points = _load(args)
 
+    from dsq.grasp.planner import PlannerSettings
     from dsq.grasp.selection import plan_grasps
 
     recogniser = _recogniser(args)
     dsqs = recogniser.recognise(points, args.viewpoint)
     table_point = points[np.argmin(points @ normal)]
-    grasps = plan_grasps(dsqs, table_point, normal, np.random.default_rng(0), max_grasps=args.max_grasps)
+    grasps = plan_grasps(dsqs, table_point, normal, rng_for(0),
+                         PlannerSettings(max_grasps=args.max_grasps))
     result: dict[str, Any] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
     text = json.dumps(result, indent=2)
     if args.out:

@@ -11,33 +11,15 @@ from __future__ import annotations
 
 import difflib
 from collections.abc import Collection, Iterator, Mapping, Sequence
-from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 import yaml
 
-from dsq.errors import DsqError
+from dsq import params_schema
+from dsq.fields import Field, ParamError, lookup
 
-
-class ParamError(DsqError):
-    """A malformed or out-of-range parameter; its message is one line naming the key."""
-
-
-@dataclass(frozen=True)
-class Field:
-    """One parameter: dotted key, kind, and allowed range or choices.
-
-    ``kind`` is one of ``int``, ``float``, ``bool``, ``str``, ``list``, ``ints``; for
-    ``list`` the elements are checked against ``choices`` when given; ``ints`` is a non-empty
-    list of integers each within ``lo``/``hi``. ``lo``/``hi`` are inclusive bounds.
-    """
-
-    key: str
-    kind: str
-    lo: float | None = None
-    hi: float | None = None
-    choices: tuple[Any, ...] | None = None
+__all__ = ["Field", "ParamError", "check_keys", "load_params", "lookup", "validate"]
 
 
 class _DuplicateKey(yaml.YAMLError):
@@ -154,16 +136,6 @@ def load_params(path: str | Path = "params.yaml") -> dict[str, Any]:
     return data
 
 
-def lookup(params: dict[str, Any], key: str) -> Any:
-    """Value at a dotted ``key``; :class:`ParamError` when a component is missing."""
-    node: Any = params
-    for part in key.split("."):
-        if not isinstance(node, dict) or part not in node:
-            raise ParamError(f"params: missing key '{key}'")
-        node = node[part]
-    return node
-
-
 def _bound(value: float) -> str:
     """A range bound as written: integers in full, other numbers compactly."""
     return str(value) if isinstance(value, int) else f"{value:g}"
@@ -245,7 +217,6 @@ def check_keys(params: Mapping[str, Any], fields: Sequence[Field] = ()) -> None:
     the entries of a list of mappings (``grasp.mesh_sets``) are checked against
     :data:`dsq.params_schema.ENTRY_KEYS`.
     """
-    from dsq import params_schema  # here: the schema imports Field from this module
 
     known = set(params_schema.KNOWN_KEYS) | {f.key for f in fields}
     prefixes = {k.rsplit(".", i)[0] for k in known for i in range(1, k.count(".") + 1)}

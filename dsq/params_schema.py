@@ -4,21 +4,28 @@ Each stage validates its own :class:`~dsq.config.Field` list from here, and
 :func:`dsq.config.validate` checks the whole params file's keys against :data:`KNOWN_KEYS`,
 so a typo anywhere stops the first stage that runs, before any expensive work.
 
+The typed settings of the stages (frozen dataclasses in the packages that own each stage)
+are built here too, by :func:`build_settings`: it is the one place that reads params keys.
+
 The choices below repeat constants of the heavy modules (object classes, grasp methods, the
 optimisation baseline's start count); ``tests/test_config.py`` keeps them equal.
 """
 
 from __future__ import annotations
 
-from dsq.config import Field
+import dataclasses
+import types
+import typing
+from collections.abc import Mapping, Sequence
+from typing import Any, TypeVar
+
+from dsq.fields import Field, ParamError, lookup
 
 #: ``dsq.objects.synthesis.CLASSES``: the six primitive families, then the six composites.
 CLASSES: tuple[str, ...] = (
     "box", "cylinder", "ellipsoid", "cone", "truncated_cone", "truncated_torus",
     "bottle", "mug", "screwdriver", "padlock", "hammer", "dumbbell",
 )
-#: ``dsq.sim.trial.METHODS``: the grasping trials' shape-estimation methods.
-GRASP_METHODS: tuple[str, ...] = ("sdsfn", "gt", "optim", "obb", "hull", "raw")
 #: ``dsq.estimate.optimisation.MAX_STARTS``: starts of the gradient-descent baseline.
 MAX_OPTIM_STARTS = 6
 DEVICES: tuple[str, ...] = ("auto", "cpu", "cuda")
@@ -89,14 +96,14 @@ TRAIN_SEG: list[Field] = [
 
 #: ``<stage>.launcher`` of the training stages: optional (left out: ``{kind: single,
 #: nproc_per_node: 1}``, which the shipped profiles are), so that ``params.yaml`` and the
-#: ``dvc.lock`` of trained models stay as they were; ``dsq.train.distributed.launcher``
-#: fills in the defaults and checks these fields.
+#: ``dvc.lock`` of trained models stay as they were. The defaults are those of
+#: ``dsq.train.settings.LauncherSettings``, filled in (:func:`with_defaults`) before these
+#: fields are checked.
 LAUNCHER: dict[str, list[Field]] = {
     stage: [Field(f"{stage}.launcher.kind", "str", choices=LAUNCHERS),
             Field(f"{stage}.launcher.nproc_per_node", "int", 1, 256)]
     for stage in ("train_seg", "train_fit")
 }
-LAUNCHER_DEFAULT: dict[str, object] = {"kind": "single", "nproc_per_node": 1}
 
 TRAIN_FIT: list[Field] = [
     SEED,
@@ -130,55 +137,67 @@ CLUSTER: list[Field] = [
     Field("cluster.address", "str"),
 ]
 
-EVALUATE: list[Field] = [
+#: The ``estimate`` section: how the registry's methods estimate shapes
+#: (``dsq.estimate.methods.EstimateSettings``), the same in evaluate and in the trials.
+ESTIMATE: list[Field] = [
     SEED,
+    Field("estimate.upsample_noise", "float", 0.0, 0.01),
+    Field("estimate.optim.starts", "int", 1, MAX_OPTIM_STARTS),
+    Field("estimate.optim.iterations", "int", 1, 100_000),
+    Field("estimate.optim.lr", "float", 1e-6, 1.0),
+    Field("estimate.optim.points", "int", 16, 20_000),
+    Field("estimate.refine.steps", "int", 1, 100_000),
+    Field("estimate.refine.lr", "float", 1e-6, 1.0),
+    Field("estimate.visibility.steps", "int", 1, 100_000),
+    Field("estimate.visibility.lr", "float", 1e-6, 1.0),
+    Field("estimate.visibility.optim_iterations", "int", 1, 100_000),
+    Field("estimate.icp.values", "int", 2, 9),
+    Field("estimate.icp.refine_top", "int", 0, 100_000),
+    Field("estimate.icp.points", "int", 16, 20_000),
+    Field("estimate.icp.template_points", "int", 100, 100_000),
+    Field("estimate.icp.max_distance", "float", 1e-3, 1.0),
+    Field("estimate.icp.fitness_distance", "float", 1e-3, 1.0),
+    Field("estimate.icp.iterations", "int", 1, 1000),
+]
+
+EVALUATE: list[Field] = [
+    *ESTIMATE,
     *CLUSTER,
     # The tables are grouped by the synthesised classes (dvc.yaml: params synth.classes).
     Field("synth.classes", "list", choices=CLASSES),
     Field("evaluate.views_per_object", "int", 1, 64),
     Field("evaluate.iou_resolution", "int", 64, 512),
     Field("evaluate.workers", "int", 1, 64),
-    Field("evaluate.optim.starts", "int", 1, MAX_OPTIM_STARTS),
-    Field("evaluate.optim.iterations", "int", 1, 100_000),
-    Field("evaluate.optim.lr", "float", 1e-6, 1.0),
-    Field("evaluate.optim.points", "int", 16, 20_000),
-    Field("evaluate.optim.batch", "int", 1, 4096),
-    Field("evaluate.refine.steps", "int", 1, 100_000),
-    Field("evaluate.refine.lr", "float", 1e-6, 1.0),
-    Field("evaluate.visibility.steps", "int", 1, 100_000),
-    Field("evaluate.visibility.lr", "float", 1e-6, 1.0),
-    Field("evaluate.visibility.optim_iterations", "int", 1, 100_000),
+    # Primitive samples per batch of the whole-cloud optimisation (one torch batch).
+    Field("evaluate.optim_batch", "int", 1, 4096),
     Field("evaluate.external.views_per_mesh", "int", 1, 100),
-    Field("evaluate.icp.values", "int", 2, 9),
-    Field("evaluate.icp.refine_top", "int", 0, 100_000),
-    Field("evaluate.icp.points", "int", 16, 20_000),
-    Field("evaluate.icp.template_points", "int", 100, 100_000),
-    Field("evaluate.icp.max_distance", "float", 1e-3, 1.0),
-    Field("evaluate.icp.fitness_distance", "float", 1e-3, 1.0),
-    Field("evaluate.icp.iterations", "int", 1, 1000),
-    Field("evaluate.gallery_per_class", "int", 0, 20),
 ]
 
 GRASP: list[Field] = [
-    SEED,
+    *ESTIMATE,
     *CLUSTER,
     Field("grasp.objects", "list"),
     Field("grasp.trials_per_object", "int", 1, 10_000),
     Field("grasp.instances_per_object", "int", 1, 100),
-    Field("grasp.methods", "list", choices=GRASP_METHODS),
+    # Names of the registry's ``trials`` table (dsq/methods.py), checked by the grasp stage's
+    # settings so that the registry stays out of every other stage's dependencies.
+    Field("grasp.methods", "list"),
     Field("grasp.camera", "str", choices=("fixed", "hand")),
     Field("grasp.workers", "int", 1, 64),
     Field("grasp.grasp_samples", "int", 20, 100_000),
     Field("grasp.max_attempts", "int", 1, 1000),
     Field("grasp.density", "float", 10.0, 20_000.0),
     Field("grasp.log_rate", "float", 1.0, 500.0),
-    Field("grasp.optim_iterations", "int", 1, 100_000),
     # The trials' cameras render like stage render (dvc.yaml: params render): checked at start
     # here too, not only once the trial workers build their RenderSettings.
     *RENDER[1:],
 ]
 
-REPORT: list[Field] = [SEED]
+REPORT: list[Field] = [
+    SEED,
+    # The galleries of the evaluation's estimates: samples shown per class.
+    Field("report.gallery_per_class", "int", 0, 20),
+]
 
 #: Stage name → the fields it validates before doing any work.
 STAGES: dict[str, list[Field]] = {
@@ -195,8 +214,8 @@ STAGES: dict[str, list[Field]] = {
 #: Keys that may be left out; the code that reads them checks their values.
 OPTIONAL_KEYS: tuple[str, ...] = (
     "profile",  # the profile's name, shown in the report
-    "grasp.mesh_sets",  # dsq.sim.grasp_stage._mesh_sets
-    *(f.key for fields in LAUNCHER.values() for f in fields),  # dsq.train.distributed.launcher
+    "grasp.mesh_sets",  # check_mesh_sets
+    *(f.key for fields in LAUNCHER.values() for f in fields),  # dsq.train.settings.LauncherSettings
 )
 
 #: Keys whose value is a list of mappings → the keys those mappings may have.
@@ -208,3 +227,156 @@ ENTRY_KEYS: dict[str, tuple[str, ...]] = {
 KNOWN_KEYS: frozenset[str] = frozenset(
     [f.key for fields in STAGES.values() for f in fields] + list(OPTIONAL_KEYS)
 )
+
+
+Settings = TypeVar("Settings")
+
+
+def seed_of(params: Mapping[str, Any]) -> int:
+    """The top-level ``seed`` of ``params`` (validated before), as an int."""
+    return int(lookup(params, "seed"))
+
+
+def profile_of(params: Mapping[str, Any]) -> str:
+    """The optional top-level ``profile`` name of ``params`` ("" when absent)."""
+    return str(params.get("profile", ""))
+
+
+def _convert(value: Any, hint: Any, key: str) -> Any:
+    """``value`` as the annotated type ``hint`` (int, float, bool, str, tuple[...] or a
+    union with None); the value was validated against its :class:`Field` before."""
+    origin = typing.get_origin(hint)
+    if origin in (typing.Union, types.UnionType):
+        if value is None:
+            return None
+        hint = next(a for a in typing.get_args(hint) if a is not type(None))
+        origin = typing.get_origin(hint)
+    if origin is tuple:
+        inner = typing.get_args(hint)[0]
+        return tuple(_convert(v, inner, key) for v in value)
+    if hint in (int, float, str, bool):
+        return hint(value)
+    if hint is Any:
+        return value
+    raise TypeError(f"build_settings: {key}: unsupported annotation {hint!r}")
+
+
+def build_settings(cls: type[Settings], params: Mapping[str, Any], section: str, **given: Any) -> Settings:
+    """The frozen dataclass ``cls`` read from ``params[section]`` (already validated): each
+    field from the key of its name (a :func:`from_key` field from its own dotted key), a field
+    whose type is a dataclass from the mapping of its name (recursively), a field with a
+    default from it when the key is absent (optional keys), and the ``given`` fields as they
+    are (e.g. the top-level ``seed``)."""
+    hints = typing.get_type_hints(cls)
+    values: dict[str, Any] = {}
+    for f in dataclasses.fields(cls):  # type: ignore[arg-type]
+        key = f.metadata.get(PARAMS_KEY, f"{section}.{f.name}")  # from_key: a key of its own
+        hint = hints[f.name]
+        if f.name in given:
+            values[f.name] = given[f.name]
+        elif dataclasses.is_dataclass(hint):
+            values[f.name] = build_settings(hint, params, key)
+        else:
+            try:
+                raw = lookup(params, key)
+            except ParamError:
+                if f.default is dataclasses.MISSING and f.default_factory is dataclasses.MISSING:
+                    raise
+                continue
+            values[f.name] = _convert(raw, hint, key)
+    return cls(**values)
+
+
+#: The metadata entry of a settings field that :func:`build_settings` reads from a dotted key
+#: of its own instead of ``<section>.<name>`` (:func:`from_key`).
+PARAMS_KEY = "dsq.params_key"
+
+
+def from_key(key: str) -> Any:
+    """A settings field (no default) that :func:`build_settings` reads from the dotted ``key``
+    of the whole params, not from its section: ``seed: int = from_key("seed")``, or another
+    stage's value (``input_points: int = from_key("shard.seg_points")``); a dataclass-typed one
+    is built from the mapping at ``key``."""
+    return dataclasses.field(metadata={PARAMS_KEY: key})
+
+
+def with_defaults(cls: type, params: Mapping[str, Any], section: str) -> dict[str, Any]:
+    """A copy of ``params`` (itself unchanged) in which every key of ``section`` that is absent
+    and that ``cls`` has a default for holds that default, in the sections of nested
+    dataclasses too: the params as :func:`build_settings` reads them, so that an optional key
+    (``train_seg.launcher.kind``) is validated, with its default, like any other field. A
+    value that is not a mapping where one is expected is left for the validation to name."""
+    out = dict(params)
+    node: dict[str, Any] = out
+    *parents, last = section.split(".")
+    for part in parents:
+        child = node.get(part)
+        if not isinstance(child, Mapping):
+            return out
+        node[part] = dict(child)
+        node = node[part]
+    node[last] = _filled(cls, node.get(last, {}))
+    return out
+
+
+def _filled(cls: type, node: Any) -> Any:
+    """``node`` (the mapping of a ``cls`` section) with the defaults of ``cls``'s absent fields."""
+    if not isinstance(node, Mapping):
+        return node
+    out = dict(node)
+    hints = typing.get_type_hints(cls)
+    for f in dataclasses.fields(cls):
+        if PARAMS_KEY in f.metadata:
+            continue
+        hint = hints[f.name]
+        if dataclasses.is_dataclass(hint):
+            out[f.name] = _filled(hint, out.get(f.name, {}))  # type: ignore[arg-type]
+        elif f.name not in out and f.default is not dataclasses.MISSING:
+            out[f.name] = f.default
+        elif f.name not in out and f.default_factory is not dataclasses.MISSING:
+            out[f.name] = f.default_factory()
+    return out
+
+
+#: Mesh sets that installed packages ship, by the name a ``grasp.mesh_sets`` entry gives.
+BUILTIN_MESH_SETS: tuple[str, ...] = ("household",)
+#: Trial method names of earlier versions → today's (the same computation, one name everywhere).
+RENAMED_METHODS: dict[str, str] = {"sdsfn": "dsqnet_vis", "optim": "seg_optim"}
+
+
+def check_mesh_sets(params: Mapping[str, Any]) -> list[dict[str, Any]]:
+    """``grasp.mesh_sets`` (optional): a list of ``{builtin: household}`` or ``{folder: path,
+    scale: number > 0, name: optional plain name}``; :class:`ParamError` naming the entry."""
+    from dsq.atomic import OutputError, check_plain_name
+
+    sets = params.get("grasp", {}).get("mesh_sets") or []
+    shape = f"{{builtin: {'|'.join(BUILTIN_MESH_SETS)}}} or {{folder: path, scale: number > 0}}"
+    if not isinstance(sets, list):
+        raise ParamError(f"params: 'grasp.mesh_sets' must be a list of {shape}, got {sets!r}")
+    for i, entry in enumerate(sets):
+        if isinstance(entry, dict) and set(entry) == {"builtin"}:
+            ok = entry["builtin"] in BUILTIN_MESH_SETS
+        else:
+            scale = entry.get("scale", 1.0) if isinstance(entry, dict) else None
+            ok = isinstance(entry, dict) and isinstance(entry.get("folder"), str) and \
+                isinstance(scale, (int, float)) and not isinstance(scale, bool) and scale > 0
+        if not ok:
+            raise ParamError(f"params: 'grasp.mesh_sets[{i}]' must be {shape}, got {entry!r}")
+        if "name" in entry:  # it names trial ids and log files: a plain name only
+            try:
+                check_plain_name(entry["name"], f"params: 'grasp.mesh_sets[{i}].name'")
+            except OutputError as exc:
+                raise ParamError(str(exc)) from None
+    return sets
+
+
+def check_grasp_methods(methods: Sequence[str], known: Sequence[str]) -> None:
+    """Every name of ``grasp.methods`` in ``known`` (the registry's trials methods); a renamed
+    one gets its new name in the error."""
+    for name in methods:
+        if name in RENAMED_METHODS:
+            raise ParamError(f"params: 'grasp.methods' has {name!r}, now called {RENAMED_METHODS[name]!r} "
+                             f"(the same estimate under the name it has in every table; dsq/methods.py)")
+        if name not in known:
+            raise ParamError(f"params: 'grasp.methods' has unknown method {name!r}; expected some of "
+                             f"{', '.join(known)}")

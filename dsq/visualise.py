@@ -9,6 +9,7 @@ from typing import Any, Sequence
 import numpy as np
 
 from dsq.atomic import save_png
+from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface
 
@@ -25,7 +26,7 @@ def cloud_and_shapes_png(points: np.ndarray, dsqs: Sequence[DSQ], path: str | Pa
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    rng = np.random.default_rng(0)
+    rng = rng_for(0)
     surfaces = [sample_surface(d, surface_points, rng)[0] for d in dsqs]
     everything = np.concatenate([points, *surfaces]) if surfaces else points
     centre = (everything.min(0) + everything.max(0)) / 2

@@ -22,16 +22,19 @@ from concurrent.futures import ProcessPoolExecutor
 from dataclasses import dataclass
 from typing import Any, Callable, Iterable, Sequence
 
-from dsq.errors import DsqError
+from dsq import params_schema
 from dsq.params_schema import BACKENDS
+from dsq.workers_ray import WorkerBackendError, import_ray, run_on_ray
+
+__all__ = ["Backend", "WorkerBackendError", "die_with_parent", "process_pool", "run_in_workers"]
 
 _PR_SET_PDEATHSIG = 1  # <linux/prctl.h>
 
 
-class WorkerBackendError(DsqError):
-    """A backend cannot run: an unknown name, ``ray`` without its extra installed or with its
-    cluster unreachable, or a job that lost its worker more often than it is retried; the
-    message is one line that says what to do."""
+@dataclass(frozen=True)
+class _ClusterSection:
+    backend: str
+    address: str
 
 
 @dataclass(frozen=True)
@@ -46,8 +49,8 @@ class Backend:
     @classmethod
     def from_params(cls, params: dict[str, Any]) -> "Backend":
         """The params' ``cluster`` section (``backend``, ``address``; validated by the stages)."""
-        cfg = params["cluster"]
-        return cls(cfg["backend"], cfg["address"])
+        section = params_schema.build_settings(_ClusterSection, params, "cluster")
+        return cls(section.backend, section.address)
 
     def check(self) -> "Backend":
         """Raise :class:`WorkerBackendError` now, before any work, when this backend cannot
@@ -55,8 +58,6 @@ class Backend:
         if self.name not in BACKENDS:
             raise WorkerBackendError(f"unknown workers backend {self.name!r}; choose one of {list(BACKENDS)}")
         if self.name == "ray":
-            from dsq.workers_ray import import_ray
-
             import_ray()
         return self
 
@@ -138,8 +139,6 @@ def run_in_workers(fn: Callable[[Any], Any], jobs: Sequence[Any], workers: int,
     pickle, as for the local pool.
     """
     if backend.check().name == "ray":
-        from dsq.workers_ray import run_on_ray
-
         return run_on_ray(fn, jobs, workers, initializer, initargs, backend.address, progress, desc)
     workers = min(workers, len(jobs))
     if workers <= 1:

@@ -1,7 +1,7 @@
 """The ``ray`` backend of :func:`dsq.workers.run_in_workers`: independent jobs as Ray tasks.
 
 Install with ``pip install -e ".[cluster]"``; without Ray, :func:`run_on_ray` raises
-:class:`dsq.workers.WorkerBackendError` (one line, naming that command). Ray is imported only
+:class:`WorkerBackendError` (one line, naming that command). Ray is imported only
 here, and only when the backend is used.
 
 Design: one Ray *task* per job (not an actor pool).
@@ -30,7 +30,13 @@ import os
 from typing import Any, Callable, Sequence
 
 from dsq.errors import DsqError
-from dsq.workers import WorkerBackendError
+
+
+class WorkerBackendError(DsqError):
+    """A backend cannot run: an unknown name, ``ray`` without its extra installed or with its
+    cluster unreachable, or a job that lost its worker more often than it is retried; the
+    message is one line that says what to do."""
+
 
 #: How often a job whose worker dies is run again before the run fails.
 RETRIES = 3

@@ -70,17 +70,23 @@ cluster:
   backend: local
   address: ""
 
+# How the methods estimate shapes (dsq/methods.py, dsq/estimate/methods.py): the same settings in
+# evaluate and in the grasp trials. upsample_noise (m): jitter of the points a resampling duplicates.
+estimate:
+  upsample_noise: 0.0005
+  optim: {starts: 6, iterations: 400, lr: 0.02, points: 512}
+  refine: {steps: 30, lr: 0.005}
+  visibility: {steps: 14, lr: 0.014, optim_iterations: 400}
+  icp: {values: 5, refine_top: 64, points: 512, template_points: 3000, max_distance: 0.1,
+        fitness_distance: 0.03, iterations: 30}
+
 evaluate:
   views_per_object: 3
   iou_resolution: 64
+  # Primitive samples fitted as one torch batch by the whole-cloud optimisation.
+  optim_batch: 32
   workers: 2
-  optim: {starts: 6, iterations: 400, lr: 0.02, points: 512, batch: 32}
-  refine: {steps: 30, lr: 0.005}
-  visibility: {steps: 14, lr: 0.014, optim_iterations: 400}
   external: {views_per_mesh: 5}
-  icp: {values: 5, refine_top: 64, points: 512, template_points: 3000, max_distance: 0.1,
-        fitness_distance: 0.03, iterations: 30}
-  gallery_per_class: 1
 
 grasp:
   objects: [snack_box, cube, spam, pringles, baseball, tennis_ball, apple, bottle, screwdriver, hammer, dumbbell,
@@ -89,7 +95,7 @@ grasp:
   # Distinct YCB-sized instances of each object, drawn at trial time (trial k uses k mod n).
   instances_per_object: 3
   # obb, hull: baselines on the observed points; raw: a diagnostic (needs both contacts seen).
-  methods: [sdsfn, gt, optim, obb, hull, raw]
+  methods: [dsqnet_vis, gt, seg_optim, obb, hull, raw]
   camera: fixed
   workers: 2
   grasp_samples: 300
@@ -100,4 +106,7 @@ grasp:
   # Trial sets of meshes no one here made: {builtin: household} (shipped with pybullet_data)
   # or your own, {folder: path/to/meshes, scale: 0.001} (OBJ/STL/PLY).
   mesh_sets: [{builtin: household}]
-  optim_iterations: 400
+
+report:
+  # Samples per class in the galleries of the evaluation's estimates.
+  gallery_per_class: 1

@@ -70,24 +70,30 @@ cluster:
   backend: local
   address: ""
 
+# How the methods estimate shapes (dsq/methods.py, dsq/estimate/methods.py): the same settings in
+# evaluate and in the grasp trials. upsample_noise (m): jitter of the points a resampling duplicates.
+estimate:
+  upsample_noise: 0.0005
+  optim: {starts: 3, iterations: 60, lr: 0.02, points: 128}
+  refine: {steps: 30, lr: 0.005}
+  visibility: {steps: 14, lr: 0.014, optim_iterations: 60}
+  icp: {values: 3, refine_top: 4, points: 128, template_points: 800, max_distance: 0.1,
+        fitness_distance: 0.03, iterations: 30}
+
 evaluate:
   views_per_object: 2
   iou_resolution: 64
+  # Primitive samples fitted as one torch batch by the whole-cloud optimisation.
+  optim_batch: 32
   workers: 2
-  optim: {starts: 3, iterations: 60, lr: 0.02, points: 128, batch: 32}
-  refine: {steps: 30, lr: 0.005}
-  visibility: {steps: 14, lr: 0.014, optim_iterations: 60}
   external: {views_per_mesh: 1}
-  icp: {values: 3, refine_top: 4, points: 128, template_points: 800, max_distance: 0.1,
-        fitness_distance: 0.03, iterations: 30}
-  gallery_per_class: 1
 
 grasp:
   objects: [cube, tennis_ball, mug]
   trials_per_object: 1
   # Distinct YCB-sized instances of each object, drawn at trial time (trial k uses k mod n).
   instances_per_object: 3
-  methods: [sdsfn, gt, obb, hull]
+  methods: [dsqnet_vis, gt, obb, hull]
   camera: fixed
   workers: 2
   grasp_samples: 300
@@ -98,4 +104,7 @@ grasp:
   # Trial sets of meshes no one here made: {builtin: household} (shipped with pybullet_data)
   # or your own, {folder: path/to/meshes, scale: 0.001} (OBJ/STL/PLY).
   mesh_sets: []
-  optim_iterations: 60
+
+report:
+  # Samples per class in the galleries of the evaluation's estimates.
+  gallery_per_class: 1

@@ -19,11 +19,10 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--views", type=Path, default=Path("data/views"))
     parser.add_argument("--models", type=Path, default=Path("data/models"))
     parser.add_argument("--out", type=Path, default=Path("reports/eval"))
-    parser.add_argument("--thesis", type=Path, default=Path("references/thesis.yaml"))
     args = parser.parse_args(argv)
     try:
-        metrics = run_evaluate_stage(load_params(args.params), args.objects, args.views, args.models, args.out, args.thesis,
-                           progress=sys.stderr.isatty())
+        metrics = run_evaluate_stage(load_params(args.params), args.objects, args.views, args.models, args.out,
+                                     progress=sys.stderr.isatty())
     except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -9,7 +9,7 @@ from pathlib import Path
 
 from dsq.config import load_params
 from dsq.errors import DsqError
-from dsq.sim.grasp_stage import run_grasp_stage
+from dsq.trials.grasp_stage import run_grasp_stage
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -8,7 +8,7 @@ from pathlib import Path
 
 from dsq.config import load_params
 from dsq.errors import DsqError
-from dsq.reporting import run_report_stage
+from dsq.report.reporting import run_report_stage
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -16,9 +16,11 @@ def main(argv: list[str] | None = None) -> int:
     parser.add_argument("--params", default="params.yaml")
     parser.add_argument("--reports", type=Path, default=Path("reports"))
     parser.add_argument("--thesis", type=Path, default=Path("references/thesis.yaml"))
+    parser.add_argument("--objects", type=Path, default=Path("data/objects"))
+    parser.add_argument("--views", type=Path, default=Path("data/views"))
     args = parser.parse_args(argv)
     try:
-        run_report_stage(load_params(args.params), args.reports, args.thesis)
+        run_report_stage(load_params(args.params), args.reports, args.thesis, args.objects, args.views)
     except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

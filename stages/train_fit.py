@@ -11,10 +11,8 @@ import json
 import sys
 from pathlib import Path
 
-from dsq.atomic import open_results_dir
 from dsq.config import load_params
 from dsq.errors import DsqError
-from dsq.train.distributed import env_rank, relaunch
 from dsq.train.fitting import run_train_fit_stage
 
 
@@ -29,12 +27,9 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     try:
         params = load_params(args.params)
-        relaunch(params, "train_fit", "stages.train_fit", sys.argv[1:] if argv is None else argv)
-        if env_rank() == 0:  # under torchrun, rank 0 alone writes; a user's folder is refused
-            for folder in (args.reports, args.checkpoints, args.model.parent):
-                open_results_dir(folder)
         metrics = run_train_fit_stage(params, args.shards, args.objects, args.model, args.reports,
-                                args.checkpoints, progress=sys.stderr.isatty())
+                                      args.checkpoints, progress=sys.stderr.isatty(),
+                                      command=["stages.train_fit", *(sys.argv[1:] if argv is None else argv)])
     except (DsqError, OSError) as exc:  # bad input: one line; a bug keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -238,7 +238,7 @@ def test_library_entry_points_refuse_before_any_work(tmp_path: Path) -> None:
     from dsq.eval.evaluation import run_evaluate_stage
     from dsq.objects.synthesis import run_synth_stage
     from dsq.render.views import render_objects
-    from dsq.sim.grasp_stage import run_grasp_stage
+    from dsq.trials.grasp_stage import run_grasp_stage
 
     params = load_params(TINY)
     out = _user_folder(tmp_path / "out")

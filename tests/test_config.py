@@ -197,13 +197,13 @@ def run_stage_entry(stage: str, params: dict, tmp: Path) -> None:
     elif stage == "evaluate":
         from dsq.eval.evaluation import run_evaluate_stage
 
-        run_evaluate_stage(params, tmp / "objects", tmp / "views", tmp / "models", tmp / "eval", thesis)
+        run_evaluate_stage(params, tmp / "objects", tmp / "views", tmp / "models", tmp / "eval")
     elif stage == "report":
-        from dsq.reporting import run_report_stage
+        from dsq.report.reporting import run_report_stage
 
-        run_report_stage(params, tmp / "reports", thesis)
+        run_report_stage(params, tmp / "reports", thesis, tmp / "objects", tmp / "views")
     elif stage == "grasp":
-        from dsq.sim.grasp_stage import run_grasp_stage
+        from dsq.trials.grasp_stage import run_grasp_stage
 
         run_grasp_stage(params, tmp / "models", tmp / "grasp")
     else:  # pragma: no cover
@@ -231,7 +231,7 @@ def test_every_stage_rejects_the_same_seed_range(stage: str, tmp_path: Path) -> 
 
 def test_every_stage_module_uses_the_schema() -> None:
     from dsq.eval.evaluation import FIELDS as EVAL_FIELDS
-    from dsq.sim.grasp_stage import FIELDS as GRASP_FIELDS
+    from dsq.trials.grasp_stage import FIELDS as GRASP_FIELDS
 
     modules = {"synth": SYNTH_FIELDS, "render": RENDER_FIELDS, "shard": SHARD_FIELDS, "train_seg": SEG_FIELDS,
                "train_fit": FIT_FIELDS, "evaluate": EVAL_FIELDS, "grasp": GRASP_FIELDS}
@@ -244,11 +244,23 @@ def test_every_stage_module_uses_the_schema() -> None:
 def test_schema_choices_match_the_code() -> None:
     from dsq.estimate.optimisation import MAX_STARTS
     from dsq.objects.synthesis import CLASSES
-    from dsq.sim.trial import METHODS
 
     assert params_schema.CLASSES == CLASSES
-    assert params_schema.GRASP_METHODS == METHODS
     assert params_schema.MAX_OPTIM_STARTS == MAX_STARTS
+
+
+def test_grasp_methods_are_the_registrys_trials_methods() -> None:
+    from dsq.methods import table_methods
+    from dsq.trials.grasp_stage import GraspSettings
+
+    params = load_params(ROOT / "params.yaml")
+    assert set(GraspSettings.from_params(params).methods) <= set(table_methods("trials"))
+    params["grasp"]["methods"] = ["dsqnet_vis", "sdsfn"]
+    with pytest.raises(ParamError, match=r"^params: 'grasp.methods' has 'sdsfn', now called 'dsqnet_vis' "):
+        GraspSettings.from_params(params)
+    params["grasp"]["methods"] = ["dsqnet_vis", "icp"]  # a method, but not one the trials run
+    with pytest.raises(ParamError, match=r"^params: 'grasp.methods' has unknown method 'icp'; expected some of "):
+        GraspSettings.from_params(params)
 
 
 def test_schema_and_key_check_import_nothing_heavy() -> None:
@@ -276,8 +288,9 @@ TYPOS = [
     ("train_seg", "epoch", "train_seg.epochs"),
     ("train_fit", "z_weights", "train_fit.z_weight"),
     ("evaluate", "worker", "evaluate.workers"),
-    ("evaluate.optim", "start", "evaluate.optim.starts"),
-    ("evaluate.icp", "iteration", "evaluate.icp.iterations"),
+    ("estimate.optim", "start", "estimate.optim.starts"),
+    ("estimate.icp", "iteration", "estimate.icp.iterations"),
+    ("report", "gallery", "report.gallery_per_class"),
     ("grasp", "mesh_set", "grasp.mesh_sets"),
 ]
 

@@ -16,7 +16,7 @@ from dsq.eval.external import (
     visible_box,
     visible_hull,
 )
-from dsq.eval.iou import iou_meshes, mesh_occupancy
+from dsq.metrics.iou import iou_meshes, mesh_occupancy
 from dsq.render.settings import RenderSettings
 from tests.conftest import ROOT
 

@@ -6,7 +6,7 @@ import numpy as np
 import pytest
 
 from dsq.estimate.icp import LIBRARY_GRID, icp_fit, library, orientations, place_starts, template_surface
-from dsq.eval.iou import iou_dsqs
+from dsq.metrics.iou import iou_dsqs
 from dsq.objects.primitives import FAMILIES
 from dsq.shape.deformation import undeform
 from dsq.shape.implicit import radial_distance, to_canonical

@@ -7,7 +7,7 @@ import pytest
 import torch
 
 from dsq.estimate.optimisation import MAX_STARTS, fit_by_optimisation, fitting_loss_cm2, refine, start_guesses
-from dsq.eval.iou import iou_dsqs
+from dsq.metrics.iou import iou_dsqs
 from dsq.nets.sdsfn import A_MIN, KAPPA_FLOOR, decode, encode
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface

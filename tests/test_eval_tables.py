@@ -8,8 +8,9 @@ import numpy as np
 import pytest
 
 from dsq.eval.samples import pick_views
-from dsq.eval.tables import headline, read_csv, summarise, write_csv
-from dsq.eval.thesis import ThesisFileError, load_thesis, thesis_mean
+from dsq.eval.tables import headline, summarise
+from dsq.report.thesis import ThesisFileError, load_thesis, thesis_mean
+from dsq.tables import read_csv, write_csv
 
 ROOT = Path(__file__).resolve().parents[1]
 
@@ -85,7 +86,7 @@ def test_reference_file_loads_and_bad_values_are_named(tmp_path: Path) -> None:
 
 
 def test_the_visibility_sentence_follows_the_numbers() -> None:
-    from dsq.reporting import _visibility_sentence
+    from dsq.report.reporting import _visibility_sentence
 
     better = _visibility_sentence({"SDSFN": (0.80, 0.70)})
     worse = _visibility_sentence({"SDSFN": (0.70, 0.80)})
@@ -96,7 +97,7 @@ def test_the_visibility_sentence_follows_the_numbers() -> None:
 
 
 def test_the_thesis_sentence_flips_with_the_numbers() -> None:
-    from dsq.reporting import _thesis_point_sentence
+    from dsq.report.reporting import _thesis_point_sentence
 
     as_thesis = _thesis_point_sentence(0.03, 0.27, 0.58, 0.77)
     assert "yet its full shape is worse" in as_thesis and "as the thesis says" in as_thesis
@@ -107,7 +108,7 @@ def test_the_thesis_sentence_flips_with_the_numbers() -> None:
 
 
 def test_the_thesis_comparison_gives_differences_and_marks() -> None:
-    from dsq.reporting import _beside_thesis, _difference_table
+    from dsq.report.reporting import _beside_thesis, _difference_table
 
     thesis = {"primitives": {"sdsfn": {"box": 0.80, "cone": 0.90}}}
     rows = [{"class": "box", "sdsfn_iou_mean": 0.78}, {"class": "cone", "sdsfn_iou_mean": 0.70},

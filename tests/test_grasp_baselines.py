@@ -12,8 +12,8 @@ import pytest
 from dsq.grasp import hull, obb
 from dsq.grasp.antipodal import MAX_ANGLE, pair_grasps
 from dsq.grasp.hand import TABLE_MARGIN, grasp_openings, load_panda_hand, table_collisions
+from dsq.grasp.planner import Grasp, PlannerSettings
 from dsq.grasp.raw import points_in_hand
-from dsq.grasp.selection import Grasp
 
 UP = np.array([0.0, 0.0, 1.0])
 TABLE = np.zeros(3)
@@ -173,7 +173,8 @@ def test_obb_table_test_rejects_fingers_below_the_table() -> None:
     kept = {g.pose.tobytes() for g in grasps}
     assert not any(p.tobytes() in kept for p in candidates.poses[low])
     # a margin taller than any hand placement rejects everything
-    assert obb.plan_obb_grasps(points, TABLE, UP, np.random.default_rng(0), table_margin=0.2) == []
+    high = PlannerSettings(table_margin=0.2)
+    assert obb.plan_obb_grasps(points, TABLE, UP, np.random.default_rng(0), settings=high) == []
 
 
 # --- the hull -------------------------------------------------------------------------------
@@ -277,7 +278,8 @@ def test_hull_table_test_rejects_fingers_below_the_table(box_view) -> None:
     grasps = hull.plan_hull_grasps(points, TABLE, UP, np.random.default_rng(0))  # same samples
     kept = {g.pose.tobytes() for g in grasps}
     assert kept and not any(p.tobytes() in kept for p in candidates.poses[low])
-    assert hull.plan_hull_grasps(points, TABLE, UP, np.random.default_rng(0), table_margin=0.2) == []
+    high = PlannerSettings(table_margin=0.2)
+    assert hull.plan_hull_grasps(points, TABLE, UP, np.random.default_rng(0), settings=high) == []
 
 
 def test_convex_collider_is_exact_against_dense_samples(box_view) -> None:
@@ -334,8 +336,9 @@ def test_an_object_wider_than_the_hand_every_way_has_no_grasp(planner) -> None:
 def test_planners_are_deterministic(planner, box_view) -> None:
     _, points = box_view
     noisy = points + np.random.default_rng(8).normal(0.0, 5e-4, points.shape)
-    first = planner(noisy, TABLE, UP, np.random.default_rng(5), viewpoint=EYE, max_grasps=30)
-    again = planner(noisy, TABLE, UP, np.random.default_rng(5), viewpoint=EYE, max_grasps=30)
+    settings = PlannerSettings(max_grasps=30)
+    first = planner(noisy, TABLE, UP, np.random.default_rng(5), viewpoint=EYE, settings=settings)
+    again = planner(noisy, TABLE, UP, np.random.default_rng(5), viewpoint=EYE, settings=settings)
     assert len(first) == len(again) > 0 and len(first) <= 30
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a.pose, b.pose)
@@ -365,8 +368,9 @@ def test_a_tilted_table_frame(planner, box_view) -> None:
     angle = 0.3
     c, s = math.cos(angle), math.sin(angle)
     rotation = np.array([[1.0, 0.0, 0.0], [0.0, c, -s], [0.0, s, c]])
-    base = planner(points, TABLE, UP, np.random.default_rng(1), max_grasps=10)
-    turned = planner(points @ rotation.T, TABLE, rotation @ UP, np.random.default_rng(1), max_grasps=10)
+    ten = PlannerSettings(max_grasps=10)
+    base = planner(points, TABLE, UP, np.random.default_rng(1), settings=ten)
+    turned = planner(points @ rotation.T, TABLE, rotation @ UP, np.random.default_rng(1), settings=ten)
     assert len(base) == len(turned) == 10
     for a, b in zip(base, turned):
         if planner is obb.plan_obb_grasps:

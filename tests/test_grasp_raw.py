@@ -11,6 +11,7 @@ import pytest
 from dsq.grasp import raw
 from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, pair_grasps
 from dsq.grasp.hand import certain_collisions, grasp_openings, load_panda_hand, table_collisions
+from dsq.grasp.planner import PlannerSettings
 from dsq.shape.primitive import DSQ
 from dsq.sim import perception, scene
 from dsq.sim.collision import geometry_from_parts
@@ -165,8 +166,9 @@ def test_a_rendered_single_view_of_a_box_has_no_raw_grasp() -> None:
 
 
 def test_raw_grasps_are_deterministic(full_box: np.ndarray) -> None:
-    first = raw.plan_raw_grasps(full_box, TABLE, UP, np.random.default_rng(5), max_grasps=50)
-    again = raw.plan_raw_grasps(full_box, TABLE, UP, np.random.default_rng(5), max_grasps=50)
+    settings = PlannerSettings(max_grasps=50)
+    first = raw.plan_raw_grasps(full_box, TABLE, UP, np.random.default_rng(5), settings=settings)
+    again = raw.plan_raw_grasps(full_box, TABLE, UP, np.random.default_rng(5), settings=settings)
     assert len(first) == 50 == len(again)
     for a, b in zip(first, again):
         np.testing.assert_array_equal(a.pose, b.pose)

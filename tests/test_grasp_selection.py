@@ -10,7 +10,8 @@ import numpy as np
 import pytest
 
 from dsq.grasp.hand import ObjectCollider, load_panda_hand, table_collisions
-from dsq.grasp.selection import grasp_scores, plan_grasps, rank, unit
+from dsq.grasp.planner import grasp_scores, rank, unit
+from dsq.grasp.selection import plan_grasps
 from dsq.shape.primitive import DSQ
 from tests.conftest import SIDE, TOP_DOWN, box_on_table, rigid
 

@@ -9,7 +9,7 @@ import pytest
 import trimesh
 
 from dsq.eval.external import EXTERNAL_MESHES, external_mesh
-from dsq.sim.household import (
+from dsq.trials.household import (
     HOUSEHOLD_MESHES,
     HouseholdMesh,
     _data_path,
@@ -17,9 +17,9 @@ from dsq.sim.household import (
     household_set,
     repair_mesh,
 )
-from dsq.sim.trial_objects import TrialObjectError
+from dsq.trials.trial_objects import TrialObjectError
 
-#: dsq.sim.trial.GRASPABLE_WIDTH: the widest part a resting pose may offer the hand from above.
+#: dsq.trials.trial.GRASPABLE_WIDTH: the widest part a resting pose may offer the hand from above.
 GRASPABLE_WIDTH = 0.07
 #: CoACD runs on two meshes only (seconds each): a solid brick (5 pieces) and a ring (9 pieces).
 PIECES_ON = ("duplo_brick", "doughnut")

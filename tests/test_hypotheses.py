@@ -9,7 +9,7 @@ import pytest
 from dsq.config import load_params
 from dsq.estimate.hypotheses import fit_arc, refine_with_hypotheses, tube_hypothesis
 from dsq.estimate.visibility import refine_runs, view_evidence
-from dsq.eval.iou import iou_dsqs
+from dsq.metrics.iou import iou_dsqs
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh

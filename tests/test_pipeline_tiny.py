@@ -61,10 +61,11 @@ def test_training_outputs(tiny_repo: Path) -> None:
 
 
 def test_evaluation_artifacts(tiny_repo: Path) -> None:
-    from dsq.eval.iou import iou_dsqs_mesh
-    from dsq.eval.tables import TABLE_METHODS, read_csv
+    from dsq.methods import table_methods
+    from dsq.metrics.iou import iou_dsqs_mesh
     from dsq.objects.primitives import FAMILIES
     from dsq.shape.primitive import primitives_from_json
+    from dsq.tables import read_csv
 
     params = load_params(tiny_repo / "params.yaml")
     every = pq.read_table(tiny_repo / "reports/eval/predictions.parquet").to_pylist()
@@ -75,13 +76,13 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
         methods_of.setdefault(r["sample_id"], set()).add(r["method"])
         assert 0.0 <= r["iou"] <= 1.0 and r["time_ms"] > 0.0 and (tiny_repo / r["mesh"]).is_file()
     for r in rows:
-        expected = set(TABLE_METHODS["objects"]) | (set(TABLE_METHODS["primitives"]) if r["class"] in FAMILIES else set())
+        expected = set(table_methods("objects")) | (set(table_methods("primitives")) if r["class"] in FAMILIES else set())
         assert methods_of[r["sample_id"]] == expected
     test_objects = pq.read_table(tiny_repo / "data/objects/objects.parquet").to_pylist()
     n_test = sum(o["split"] == "test" for o in test_objects)
     assert len(methods_of) == n_test * params["evaluate"]["views_per_object"]
     # Any row's IoU can be recomputed from its DSQ JSON and its mesh.
-    for method in (*TABLE_METHODS["primitives"], *TABLE_METHODS["objects"]):
+    for method in (*table_methods("primitives"), *table_methods("objects")):
         r = next(x for x in rows if x["method"] == method)
         again = iou_dsqs_mesh(primitives_from_json(r["primitives"]), tiny_repo / r["mesh"],
                               params["evaluate"]["iou_resolution"])
@@ -90,20 +91,21 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
         summary = read_csv(tiny_repo / f"reports/eval/{table}.csv")
         assert summary[-1]["class"] == "all"
         assert summary[-1]["count"] == sum(r["count"] for r in summary[:-1])
-    for name in ("iou_bars.png", "gallery_primitives.png", "gallery_objects.png"):
-        assert (tiny_repo / "reports/eval/figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+    for name in ("iou_bars.png", "gallery_primitives.png", "gallery_objects.png"):  # drawn by stage report
+        assert (tiny_repo / "reports/figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
 
 
 def _check_external_rows(rows: list[dict], params: dict, tiny_repo: Path) -> None:
     """The out-of-distribution rows: every method on every sample, recomputable from the row."""
     from dsq.eval.external import EXTERNAL_MESHES, external_mesh
-    from dsq.eval.iou import iou_dsqs_mesh
-    from dsq.eval.tables import TABLE_METHODS, read_csv
+    from dsq.methods import table_methods
+    from dsq.metrics.iou import iou_dsqs_mesh
     from dsq.shape.primitive import primitives_from_json
+    from dsq.tables import read_csv
 
     samples = {r["sample_id"] for r in rows}
     assert len(samples) == len(EXTERNAL_MESHES) * params["evaluate"]["external"]["views_per_mesh"]
-    assert all({r["method"] for r in rows if r["sample_id"] == s} == set(TABLE_METHODS["external"]) for s in samples)
+    assert all({r["method"] for r in rows if r["sample_id"] == s} == set(table_methods("external")) for s in samples)
     r = next(x for x in rows if x["method"] == "dsqnet_vis")
     mesh = external_mesh(r["mesh"].removeprefix("pybullet_data/")).apply_transform(np.array(json.loads(r["mesh_pose"])))
     again = iou_dsqs_mesh(primitives_from_json(r["primitives"]), mesh, params["evaluate"]["iou_resolution"])
@@ -122,10 +124,10 @@ def test_report_matches_the_artifacts(tiny_repo: Path) -> None:
     assert "Objects no one here made" in report
     assert f"**{ev['primitives']['iou_mean']['sdsfn']:.3f}**" in report
     assert f"**{ev['objects']['iou_mean']['icp']:.3f}**" in report
-    assert "![IoU per class](eval/figures/iou_bars.png)" in report
+    assert "![IoU per class](figures/iou_bars.png)" in report
     # The profile's own settings, not the small profile's: tiny's ICP library has 3 values.
     params = yaml.safe_load((tiny_repo / "params.yaml").read_text())
-    assert f"({params['evaluate']['icp']['values']} values\n  per shape parameter" in report
+    assert f"({params['estimate']['icp']['values']} values\n  per shape parameter" in report
     assert f"of its {params['render']['views']} rendered views" in report
     # The environment the results were computed with, pinned by the lock.
     assert metrics["environment"]["manifold3d"] == ev["environment"]["manifold3d"] == "3.5.5"
@@ -142,15 +144,15 @@ def test_evaluate_bad_inputs_get_one_line(tiny_repo: Path, tmp_path: Path) -> No
     text = (tiny_repo / "params.yaml").read_text().replace("starts: 3", "starts: 99")
     bad.write_text(text)
     run = run_in([sys.executable, "-m", "stages.evaluate", "--params", str(bad), "--out", str(out)], tiny_repo)
-    assert run.returncode == 2 and "evaluate.optim.starts" in run.stderr and run.stderr.count("\n") == 1
+    assert run.returncode == 2 and "estimate.optim.starts" in run.stderr and run.stderr.count("\n") == 1
     assert not out.exists()
 
 
 def test_grasp_artifacts(tiny_repo: Path) -> None:
     from mcap.reader import make_reader
 
-    from dsq.sim.trial import FAILURE_STAGES
-    from dsq.sim.trial_log import read_trial_log
+    from dsq.trial_log import read_trial_log
+    from dsq.trials.trial import FAILURE_STAGES
 
     params = load_params(tiny_repo / "params.yaml")
     cfg = params["grasp"]
@@ -173,14 +175,19 @@ def test_grasp_artifacts(tiny_repo: Path) -> None:
         assert {c.topic for c in reader.get_summary().channels.values()} >= {"/trial/metadata", "/trial/outcome"}
     metrics = json.loads((tiny_repo / "reports/grasp/metrics.json").read_text())
     assert set(metrics["sets"]["thesis"]) == set(cfg["methods"])
-    # Every SDSFN comparison is paired over all the placements, with an exact p in [0, 1].
+    # Every comparison of the trials' own method (the registry's headline) is paired over all
+    # the placements, with an exact p in [0, 1].
+    assert metrics["headline_method"] == "dsqnet_vis"
     others = {c["other"]: c for c in metrics["comparisons"]}
-    assert set(others) == set(cfg["methods"]) - {"sdsfn"}
+    assert set(others) == set(cfg["methods"]) - {"dsqnet_vis"}
     assert all(c["pairs"] == len(cfg["objects"]) * cfg["trials_per_object"] and 0 <= c["p"] <= 1 for c in others.values())
     # The instances are the YCB-sized ones, with the YCB masses.
-    from dsq.sim.ycb import REFERENCES
+    from dsq.trials.ycb import REFERENCES
 
     for inst in metrics["instances"].values():
         assert inst["mass_kg"] == pytest.approx(REFERENCES[inst["object"]].mass_kg, abs=1e-4)
     report = (tiny_repo / "reports/REPORT.md").read_text()
     assert "Table 4.3" in report and "59/70" in report and "McNemar exact p" in report
+    assert "The trials' own method is\n**DSQNet + visibility** (`dsqnet_vis`" in report
+    for name in ("success.png", "trial.png"):
+        assert (tiny_repo / "reports/figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"

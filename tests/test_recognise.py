@@ -13,7 +13,7 @@ import trimesh
 from dsq.cloud.io import write_cloud_ply
 from dsq.config import load_params
 from dsq.estimate.recognition import merge_small_parts
-from dsq.eval.iou import iou_dsqs_mesh
+from dsq.metrics.iou import iou_dsqs_mesh
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh

@@ -148,7 +148,7 @@ def test_view_directions_are_distinct_unit_vectors() -> None:
 def test_camera_poses_are_rotations_looking_at_centre() -> None:
     centre = np.array([0.1, -0.2, 0.3])
     poses = camera_poses(centre, 0.6, 16)
-    intr = Intrinsics.from_params(PARAMS["render"]["camera"])
+    intr = Intrinsics(**PARAMS["render"]["camera"])
     for pose in poses:
         rot, eye = pose[:3, :3], pose[:3, 3]
         np.testing.assert_allclose(rot.T @ rot, np.eye(3), atol=1e-12)
@@ -228,7 +228,7 @@ def test_pixel_window_loses_no_hit() -> None:
 
 
 def test_pixel_window_edge_cases() -> None:
-    intr = Intrinsics.from_params(PARAMS["render"]["camera"])
+    intr = Intrinsics(**PARAMS["render"]["camera"])
     corners = box_corners(np.full(3, -1.0), np.full(3, 1.0))
     assert pixel_window(corners, look_at(np.zeros(3), np.array([1.0, 0, 0])), intr) == (0, 640, 0, 576)
     pose = look_at(np.zeros(3), np.array([1.0, 0, 0]))

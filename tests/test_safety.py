@@ -410,7 +410,7 @@ def test_a_mesh_set_name_that_leaves_its_folder_is_refused(tmp_path: Path, name:
 
 def test_names_from_files_stay_in_their_folder(tmp_path: Path) -> None:
     from dsq.atomic import OutputError, check_plain_name, path_inside
-    from dsq.sim.trial_objects import TrialObjectError, load_mesh_set
+    from dsq.trials.trial_objects import TrialObjectError, load_mesh_set
 
     assert check_plain_name("banana-i2 v1.0", "name") == "banana-i2 v1.0"
     for bad in ("../x", "a/b", "..", ".x", "-x", "x" * 101, "ends.", 3):
@@ -526,7 +526,7 @@ def test_params_with_a_few_aliases_still_load(tmp_path: Path) -> None:
 
 def test_a_mesh_beyond_the_face_limit_is_refused_before_it_loads(tmp_path: Path) -> None:
     from dsq.input_limits import MAX_MESH_FACES, InputSizeError, check_mesh_file
-    from dsq.sim.trial_objects import TrialObjectError, load_mesh_set
+    from dsq.trials.trial_objects import TrialObjectError, load_mesh_set
 
     (tmp_path / "m").mkdir()
     faces = MAX_MESH_FACES + 1
@@ -627,8 +627,8 @@ def test_clouds_in_other_units_get_a_hint(models: Path, cloud: Path, tmp_path: P
 
 
 def test_a_grasp_stage_without_sdsfn_writes_an_empty_comparison_table(tmp_path: Path) -> None:
-    from dsq.eval.tables import read_csv, write_csv
-    from dsq.sim.grasp_stage import COMPARISON_COLUMNS, summarise_trials
+    from dsq.tables import read_csv, write_csv
+    from dsq.trials.grasp_stage import COMPARISON_COLUMNS, summarise_trials
 
     rows = [{"set": "thesis", "object": "mug", "method": m, "seed": k, "success": k % 2 == 0, "failure_stage": "",
              "plan_ms": 1.0, "wall_s": 1.0} for m in ("gt", "hull") for k in range(4)]

@@ -13,7 +13,7 @@ from dsq.cli import SHIPPED_MODELS
 from dsq.cloud.io import write_cloud_ply
 from dsq.config import load_params
 from dsq.estimate.recognition import Recogniser
-from dsq.eval.iou import iou_dsqs_mesh
+from dsq.metrics.iou import iou_dsqs_mesh
 from dsq.nets.model_file import FORMAT_VERSION, load_payload
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings

@@ -43,7 +43,6 @@ from dsq.train.distributed import (
     Runtime,
     distributed_runtime,
     free_port,
-    launcher,
     measure_steps_per_second,
     relaunch,
     set_env,
@@ -51,6 +50,7 @@ from dsq.train.distributed import (
 )
 from dsq.train.fitting import members, run_train_fit_stage, train_member
 from dsq.train.segmentation import run_train_seg_stage
+from dsq.train.settings import LauncherSettings, TrainFitSettings, TrainSegSettings
 
 ROOT = Path(__file__).resolve().parents[1]
 #: Float32 (the stage drivers): weights of one and of two processes agree within this.
@@ -73,6 +73,11 @@ SEG = {"max_parts": 2, "widths": [8, 8], "k": 6, "embedding": 16, "head": [16, 8
 def _params() -> dict[str, Any]:
     return {"seed": 3, "shard": {"seg_points": 48, "fit_points": 64, "upsample_noise": 0.0},
             "train_seg": dict(SEG), "train_fit": {**FIT, "epochs": 1, "lr": 1e-4}}
+
+
+def _fit_settings() -> TrainFitSettings:
+    """FIT (not the stage's shorter run) with seed 0: the SDSFN member runs."""
+    return TrainFitSettings.from_params({**_params(), "seed": 0, "train_fit": dict(FIT)})
 
 
 # --------------------------------------------------------------------------- tiny data
@@ -161,7 +166,8 @@ def _train_fit_member(root: Path, checkpoint: Path, runtime: Runtime | None = No
     with (mock.patch.object(fitting, "scale_augment", counting),
           mock.patch.object(fitting, "build_sdsfn", lambda *a: build(*a).double())):
         try:
-            train_member("all", members(FIT)["all"], FIT, 0, train, val, torch.device("cpu"), checkpoint, False, runtime)
+            train_member("all", members(FIT["networks"])["all"], _fit_settings(), train, val, torch.device("cpu"),
+                         checkpoint, False, runtime)
         except _Interrupted:
             pass
 
@@ -361,24 +367,32 @@ def test_global_batch_norm_keeps_the_state_dict() -> None:
 def test_launcher_switch(monkeypatch: pytest.MonkeyPatch) -> None:
     monkeypatch.delenv("WORLD_SIZE", raising=False)
     params = _params()
-    assert launcher(params, "train_fit") == {"kind": "single", "nproc_per_node": 1}
+    assert TrainFitSettings.from_params(params).launcher == LauncherSettings("single", 1)
     params["train_fit"]["launcher"] = {"kind": "mpi"}
     with pytest.raises(ParamError, match=r"'train_fit.launcher.kind' = 'mpi' is not one of \['single', 'torchrun'\]"):
-        launcher(params, "train_fit")
+        TrainFitSettings.from_params(params)
     params["train_fit"]["launcher"] = {"kind": "torchrun", "nprocs": 2}
     with pytest.raises(ParamError, match="unknown key 'train_fit.launcher.nprocs'"):
-        launcher(params, "train_fit")
+        TrainFitSettings.from_params(params)
+    params["train_fit"]["launcher"] = {"kind": "torchrun", "nproc_per_node": 2.5}
+    with pytest.raises(ParamError, match="'train_fit.launcher.nproc_per_node' must be an integer"):
+        TrainFitSettings.from_params(params)
+    params["train_fit"]["launcher"] = "torchrun"
+    with pytest.raises(ParamError, match="missing key 'train_fit.launcher.kind'"):
+        TrainFitSettings.from_params(params)
+    params["train_fit"]["launcher"] = {"kind": "torchrun"}
+    assert TrainFitSettings.from_params(params).launcher == LauncherSettings("torchrun", 1)
     params["train_fit"]["launcher"] = {"kind": "torchrun", "nproc_per_node": 3}
     calls = []
     monkeypatch.setattr(os, "execv", lambda path, args: calls.append(args))
-    relaunch(params, "train_fit", "stages.train_fit", ["--params", "p.yaml"])
+    relaunch(TrainFitSettings.from_params(params).launcher, "train_fit", "stages.train_fit", ["--params", "p.yaml"])
     assert calls == [torchrun_command("stages.train_fit", ["--params", "p.yaml"], 3)]
     assert calls[0][1:] == ["-m", "torch.distributed.run", "--standalone", "--nnodes", "1", "--nproc_per_node", "3",
                             "-m", "stages.train_fit", "--params", "p.yaml"]
     monkeypatch.setenv("WORLD_SIZE", "3")  # already under torchrun: no second launch
-    relaunch(params, "train_fit", "stages.train_fit", [])
+    relaunch(TrainFitSettings.from_params(params).launcher, "train_fit", "stages.train_fit", [])
     params["train_seg"]["launcher"] = {"kind": "single", "nproc_per_node": 4}
-    relaunch(params, "train_seg", "stages.train_seg", [])
+    relaunch(TrainSegSettings.from_params(params).launcher, "train_seg", "stages.train_seg", [])
     assert len(calls) == 1
 
 

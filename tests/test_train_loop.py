@@ -13,6 +13,7 @@ from dsq.shape.surface import sample_surface
 from dsq.train.datasets import FitData, balanced_weights, epoch_batches
 from dsq.train.fitting import members, predict, train_member
 from dsq.train.loop import LoopConfig, run_epochs
+from dsq.train.settings import TrainFitSettings
 
 
 def _regression(seed: int = 0) -> tuple[torch.nn.Module, torch.optim.Optimizer, torch.Tensor, torch.Tensor]:
@@ -98,15 +99,17 @@ def _fit_data(families: list[tuple[str, DSQ]], per: int = 4) -> FitData:
 def test_two_network_variant_trains_both_members_and_picks_by_score() -> None:
     cfg = {"widths": [8, 8], "k": 6, "embedding": 16, "head": [16], "epochs": 1, "samples_per_epoch": 0,
            "batch_size": 4, "lr": 1e-3, "weight_decay": 0.0, "z_weight": 0.1, "relative_loss": True,
-           "balance": True, "networks": "two", "augment_scale": 0.1, "val_iou_resolution": 8}
-    assert set(members(cfg)) == {"straight", "bent"} and members({**cfg, "networks": "one"}).keys() == {"all"}
+           "balance": True, "networks": "two", "augment_scale": 0.1, "val_iou_resolution": 8, "device": "cpu"}
+    settings = TrainFitSettings.from_params({"seed": 0, "shard": {"fit_points": 64, "upsample_noise": 0.0},
+                                             "train_fit": cfg})
+    assert set(members(settings.networks)) == {"straight", "bent"} and members("one").keys() == {"all"}
     data = _fit_data([
         ("cylinder", DSQ.from_named(label="cylinder", a1=0.02, a2=0.02, a3=0.05, e1=0.1, e2=1)),
         ("truncated_torus", DSQ.from_named(label="truncated_torus", a1=0.01, a2=0.01, a3=0.06, e1=0.1, e2=1, b=20)),
     ])
     nets = {}
-    for name, spec in members(cfg).items():
-        nets[name], curve = train_member(name, spec, cfg, 0, data, data, torch.device("cpu"), None, False)
+    for name, spec in members(settings.networks).items():
+        nets[name], curve = train_member(name, spec, settings, data, data, torch.device("cpu"), None, False)
         assert curve and curve[0]["member"] == name
     assert not nets["straight"].bending and nets["bent"].bending
     params, pose, chosen = predict(nets, data.points, 4, torch.device("cpu"))

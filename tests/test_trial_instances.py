@@ -1,5 +1,5 @@
-"""Trial-time instances of the Table 4.3 objects at YCB sizes and masses (dsq.sim.trial_objects,
-dsq.sim.ycb)."""
+"""Trial-time instances of the Table 4.3 objects at YCB sizes and masses (dsq.trials.trial_objects,
+dsq.trials.ycb)."""
 
 from __future__ import annotations
 
@@ -19,7 +19,7 @@ from dsq.objects.table import read_object_table
 from dsq.shape.implicit import inside_union
 from dsq.shape.primitive import primitives_from_json
 from dsq.shape.surface import sample_surface
-from dsq.sim.trial_objects import (
+from dsq.trials.trial_objects import (
     SIZE_TOLERANCE,
     TARGET_SPREAD,
     THESIS_OBJECTS,
@@ -28,7 +28,7 @@ from dsq.sim.trial_objects import (
     scale_parts,
     thesis_instances,
 )
-from dsq.sim.ycb import REFERENCES, YcbReference
+from dsq.trials.ycb import REFERENCES, YcbReference
 
 REPO_ROOT = Path(__file__).resolve().parents[1]
 SEED = 0

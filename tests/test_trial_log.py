@@ -13,7 +13,7 @@ from mcap.reader import make_reader
 from scipy.spatial.transform import Rotation
 
 from dsq.shape.primitive import DSQ
-from dsq.sim.trial_log import (
+from dsq.trial_log import (
     ARM_JOINT_NAMES,
     FORMAT,
     TOPIC_SCHEMAS,

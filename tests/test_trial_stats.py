@@ -7,7 +7,7 @@ import math
 import numpy as np
 import pytest
 
-from dsq.sim.trial_stats import mcnemar_exact, paired_comparison, wilson_interval
+from dsq.trials.trial_stats import mcnemar_exact, paired_comparison, wilson_interval
 
 
 def test_mcnemar_exact_matches_the_binomial_closed_form() -> None:

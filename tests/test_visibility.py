@@ -13,7 +13,7 @@ import torch
 from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
 from dsq.config import load_params
 from dsq.estimate.visibility import VisibilityWeights, refine_union, view_evidence, visibility_terms
-from dsq.eval.iou import iou_dsqs
+from dsq.metrics.iou import iou_dsqs
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.render.views import render_mesh

@@ -63,8 +63,8 @@ def test_ray_gives_the_local_backends_trial_rows(local_ray, tmp_path: Path) -> N
     from dsq.config import load_params
     from dsq.objects.primitives import Primitive, primitive_dsq
     from dsq.shape.surface import dsq_mesh
-    from dsq.sim.grasp_stage import run_jobs, trial_jobs
-    from dsq.sim.trial_objects import TrialObject
+    from dsq.trials.grasp_stage import GraspSettings, run_jobs, trial_jobs
+    from dsq.trials.trial_objects import TrialObject
 
     params = load_params(ROOT / "profiles" / "tiny.yaml")
     params["grasp"]["workers"] = 2
@@ -76,7 +76,7 @@ def test_ray_gives_the_local_backends_trial_rows(local_ray, tmp_path: Path) -> N
         run = {**params, "cluster": {"backend": name, "address": ""}}
         (tmp_path / name).mkdir()
         jobs = trial_jobs([box], ["gt", "obb"], 2, 7, tmp_path / name)  # 4 trials, 2 placements: 2 tasks
-        rows[name] = run_jobs(jobs, run, tmp_path / "no-models")
+        rows[name] = run_jobs(jobs, GraspSettings.from_params(run), Backend.from_params(run), tmp_path / "no-models")
         assert all(Path(r["log"]).is_file() for r in rows[name])
     keys = ("trial_id", "success", "failure_stage", "candidates", "observed_points", "seed")
     local, ray = ([{k: r[k] for k in keys} for r in rows[n]] for n in ("local", "ray"))
@@ -103,7 +103,7 @@ def test_ray_gives_the_local_backends_evaluation_rows(local_ray) -> None:
     """Stage evaluate's jobs (here the external table's, with the shipped weights): the same
     IoUs and primitives on either backend."""
     from dsq.config import load_params
-    from dsq.eval.evaluation import run_methods
+    from dsq.eval.evaluation import EvaluateSettings, run_methods
     from dsq.eval.external import external_samples
     from dsq.render.settings import RenderSettings
 
@@ -113,7 +113,8 @@ def test_ray_gives_the_local_backends_evaluation_rows(local_ray) -> None:
     for name in ("local", "ray"):
         run = {**params, "cluster": {"backend": name, "address": ""}}
         rows[name] = [(r.sample_id, r.method, r.iou, r.primitives, repr(r.fit_loss_cm2))
-                      for r in run_methods([], run, ROOT / "dsq" / "weights", ROOT, "cpu", False, external)]
+                      for r in run_methods([], EvaluateSettings.from_params(run), Backend.from_params(run),
+                                           ROOT / "dsq" / "weights", ROOT, "cpu", False, external)]
     assert len(rows["local"]) == 12 and rows["ray"] == rows["local"]
 
 

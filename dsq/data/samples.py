@@ -8,22 +8,11 @@ import numpy as np
 
 from dsq.cloud.frames import apply_transform, canonical_frame
 from dsq.data.resample import resample
+from dsq.data.settings import SampleSettings
 from dsq.render.store import View
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 from dsq.shape.surface import sample_surface
-
-
-@dataclass
-class SampleSettings:
-    """Counts and noise of the ``shard`` params section."""
-
-    seg_points: int
-    fit_points: int
-    surface_points: int
-    fit_min_points: int
-    upsample_noise: float
-    composite_parts: bool
 
 
 @dataclass

@@ -19,16 +19,10 @@ import pyarrow.parquet as pq
 
 from dsq import params_schema
 from dsq.atomic import atomic_dir, check_output_dir
-from dsq.config import Field, validate
-from dsq.data.samples import (
-    FitSample,
-    SampleSettings,
-    SegSample,
-    fitting_samples,
-    part_surfaces,
-    segmentation_sample,
-)
+from dsq.config import Field
+from dsq.data.samples import FitSample, SegSample, fitting_samples, part_surfaces, segmentation_sample
 from dsq.data.schema import fit_schema, fixed_array, identity_columns, points_array, seg_schema, shard_name
+from dsq.data.settings import SampleSettings, ShardSettings
 from dsq.errors import DsqError
 from dsq.objects.primitives import FAMILIES
 from dsq.objects.splits import SPLIT_NAMES
@@ -42,20 +36,6 @@ FIELDS: list[Field] = params_schema.SHARD
 
 class ShardInputError(DsqError):
     """A missing or malformed input (objects table, views); the message is one line."""
-
-
-def settings_from_params(params: dict[str, Any]) -> SampleSettings:
-    """Validated :class:`SampleSettings` from the ``shard`` section."""
-    validate(params, FIELDS)
-    s = params["shard"]
-    return SampleSettings(
-        seg_points=s["seg_points"],
-        fit_points=s["fit_points"],
-        surface_points=s["surface_points"],
-        fit_min_points=s["fit_min_points"],
-        upsample_noise=float(s["upsample_noise"]),
-        composite_parts=s["composite_parts"],
-    )
 
 
 def _seg_table(obj: dict[str, Any], samples: list[SegSample], settings: SampleSettings) -> pa.Table:
@@ -90,9 +70,11 @@ def _fit_table(obj: dict[str, Any], samples: list[FitSample], settings: SampleSe
     )
 
 
-def shard_object(job: tuple[int, dict[str, Any], str, SampleSettings]) -> tuple[pa.Table, pa.Table]:
-    """Segmentation and fitting rows of one object (a worker's unit of work)."""
-    seed, obj, views_path, settings = job
+def shard_object(job: tuple[dict[str, Any], str, ShardSettings]) -> tuple[pa.Table, pa.Table]:
+    """Segmentation and fitting rows of one object (a worker's unit of work: the object's
+    row, its views file, the stage's settings)."""
+    obj, views_path, shard = job
+    seed, settings = shard.seed, shard.samples()
     views = read_views(views_path)
     parts = primitives_from_json(obj["parts"])
     obj = {**obj, "num_parts": len(parts)}
@@ -154,30 +136,29 @@ def read_objects_table(objects_dir: Path) -> list[dict[str, Any]]:
     return read_object_table(objects_dir, ("object_id", "class", "split", "parts"))
 
 
-def _jobs(seed: int, objects: list[dict[str, Any]], views_dir: Path, settings: SampleSettings) -> Iterator[tuple]:
+def _jobs(objects: list[dict[str, Any]], views_dir: Path, settings: ShardSettings) -> Iterator[tuple]:
     for obj in objects:
         if obj["split"] not in SPLIT_NAMES:
             raise ShardInputError(f"object {obj['object_id']}: unknown split {obj['split']!r}")
         path = views_dir / f"{obj['object_id']}.parquet"
         if not path.is_file():
             raise ShardInputError(f"{path}: views of object {obj['object_id']} not found (run stage render)")
-        yield seed, obj, str(path), settings
+        yield obj, str(path), settings
 
 
 def run_shard_stage(params: dict[str, Any], objects_dir: Path, views_dir: Path, out_dir: Path) -> dict[str, Any]:
     """Write ``out_dir/seg`` and ``out_dir/fit`` shards and ``summary.json``; returns the summary."""
-    settings = settings_from_params(params)
+    settings = ShardSettings.from_params(params)
     check_output_dir(out_dir, "shard")  # a user's folder is refused before any work
-    workers = params["shard"]["workers"]
-    rows_per_shard = params["shard"]["rows_per_shard"]
+    rows_per_shard = settings.rows_per_shard
     objects = read_objects_table(objects_dir)
-    jobs = list(_jobs(params["seed"], objects, views_dir, settings))
+    jobs = list(_jobs(objects, views_dir, settings))
     per_class: dict[str, Counter[str]] = {}
     with atomic_dir(out_dir, "shard") as tmp:
         seg = SplitWriter(tmp / "seg", seg_schema(settings.seg_points), rows_per_shard)
         fit = SplitWriter(tmp / "fit", fit_schema(settings.fit_points, settings.surface_points), rows_per_shard)
-        if workers > 1:
-            with process_pool(workers, "fork") as pool:  # workers die with this process
+        if settings.workers > 1:
+            with process_pool(settings.workers, "fork") as pool:  # workers die with this process
                 results = pool.map(shard_object, jobs, chunksize=4)
                 _collect(results, jobs, seg, fit, per_class)
         else:
@@ -191,14 +172,14 @@ def run_shard_stage(params: dict[str, Any], objects_dir: Path, views_dir: Path, 
             "seg_shards": dict(seg.written),
             "fit_shards": dict(fit.written),
             "per_class": {c: dict(v) for c, v in sorted(per_class.items())},
-            "settings": vars(settings),
+            "settings": vars(settings.samples()),
         }
         (tmp / "summary.json").write_text(json.dumps(summary, indent=2, sort_keys=True) + "\n")
     return summary
 
 
 def _collect(results: Any, jobs: list[tuple], seg: SplitWriter, fit: SplitWriter, per_class: dict) -> None:
-    for (_, obj, _, _), (seg_table, fit_table) in zip(jobs, results):
+    for (obj, _, _), (seg_table, fit_table) in zip(jobs, results):
         seg.add(obj["split"], seg_table)
         fit.add(obj["split"], fit_table)
         counts = per_class.setdefault(obj["class"], Counter())

@@ -40,7 +40,6 @@ from __future__ import annotations
 import contextlib
 import itertools
 import math
-import zlib
 from dataclasses import dataclass
 from functools import lru_cache
 from typing import Iterator
@@ -50,6 +49,7 @@ import open3d as o3d
 
 from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.objects.primitives import FAMILIES, Primitive, dsq_params
+from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, PARAM_NAMES
 from dsq.shape.surface import sample_surface
 
@@ -170,7 +170,7 @@ def place_starts(templates: tuple[Template, ...], size: float, view: np.ndarray)
 
 @lru_cache(maxsize=4096)
 def _unit_surface(template: Template, count: int, seed: int) -> tuple[np.ndarray, np.ndarray]:
-    rng = np.random.default_rng([seed, zlib.crc32(repr(template).encode())])
+    rng = rng_for(seed, repr(template))
     return sample_surface(DSQ(np.asarray(template.params)), count, rng)
 
 
@@ -183,7 +183,7 @@ def template_surface(templates: tuple[Template, ...], index: int, size: float, c
     template = templates[index]
     params = template.scaled(size)
     if np.any(np.asarray(template.params[0:3]) * size < A_FLOOR):
-        return sample_surface(DSQ(params), count, np.random.default_rng([seed, index]))
+        return sample_surface(DSQ(params), count, rng_for(seed, index))
     points, normals = _unit_surface(template, count, seed)
     return points * size, normals
 

@@ -15,6 +15,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
+from typing import Any
 
 import numpy as np
 import torch
@@ -50,10 +51,12 @@ class Recogniser:
     refine_lr: float = REFINE_LR
     #: Try a bent-tube hypothesis for parts whose points cover an arc (:mod:`dsq.estimate.hypotheses`).
     tube_hypotheses: bool = True
+    #: The params seed its random draws (resampling, the view's evidence) come from.
+    seed: int = 0
 
     @classmethod
-    def load(cls, models_dir: str | Path = "data/models", device: str = "auto") -> "Recogniser":
-        """Load ``seg.pt`` and ``fit.pt`` from ``models_dir``."""
+    def load(cls, models_dir: str | Path = "data/models", device: str = "auto", seed: int = 0) -> "Recogniser":
+        """Load ``seg.pt`` and ``fit.pt`` from ``models_dir``; ``seed``: :attr:`seed`."""
         models_dir = Path(models_dir)
         dev = select_device(device)
         seg_path, fit_path = models_dir / "seg.pt", models_dir / "fit.pt"
@@ -74,12 +77,12 @@ class Recogniser:
             members[name] = build_checked(lambda b=bending: build_sdsfn(fit_config, b), fit_payload["states"][name],
                                           fit_path)
         fit = {name: net.to(dev).eval() for name, net in members.items()}
-        return cls(seg.to(dev).eval(), seg_points, fit, fit_points, noise, dev)
+        return cls(seg.to(dev).eval(), seg_points, fit, fit_points, noise, dev, seed=seed)
 
     @torch.no_grad()
     def segment(self, points: np.ndarray) -> np.ndarray:
         """Part label (n,) int64 of every point of ``points`` (n, 3), small parts merged."""
-        rng = rng_for(0, "recognise-seg", len(points))
+        rng = rng_for(self.seed, "recognise-seg", len(points))
         canonical, source, _ = canonicalise(points, self.seg_points, rng, self.upsample_noise)
         logits = self.seg(torch.from_numpy(canonical)[None].to(self.device))[0]
         sampled_labels = logits.argmax(-1).cpu().numpy()
@@ -95,7 +98,7 @@ class Recogniser:
         batch, transforms, observed = [], [], []
         for part in parts:
             visible = points[labels == part]
-            rng = rng_for(0, "recognise-fit", int(part), len(visible))
+            rng = rng_for(self.seed, "recognise-fit", int(part), len(visible))
             canonical, _, transform = canonicalise(visible, self.fit_points, rng, self.upsample_noise)
             batch.append(canonical)
             transforms.append(transform)
@@ -115,13 +118,22 @@ class Recogniser:
             dsqs.append(dsq)
         return dsqs
 
-    def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray) -> list[DSQ]:
+    def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray,
+               steps: int | None = None, lr: float | None = None, evidence: Any = None) -> list[DSQ]:
         """``dsqs`` (one per label of ``labels`` (n,), sorted) refined against the view of
-        ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points."""
+        ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points.
+        ``steps``, ``lr``: the refinement's (None: :attr:`refine_steps`, :attr:`refine_lr`);
+        ``evidence``: the view's :func:`~dsq.estimate.visibility.view_evidence` when the caller
+        has it (None: built here from :attr:`seed`)."""
         from dsq.estimate.hypotheses import refine_with_hypotheses
+        from dsq.estimate.visibility import view_evidence
 
-        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint, self.refine_steps, self.refine_lr,
-                                         tubes=self.tube_hypotheses)
+        if evidence is None:
+            evidence = view_evidence(points, viewpoint, seed=self.seed)
+        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint,
+                                         self.refine_steps if steps is None else steps,
+                                         self.refine_lr if lr is None else lr, tubes=self.tube_hypotheses,
+                                         evidence=evidence)
         for part, dsq in zip(np.unique(labels), refined):
             dsq.score = part_score(points[labels == part], dsq)
         return refined

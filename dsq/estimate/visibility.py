@@ -35,6 +35,7 @@ from scipy.spatial import cKDTree
 from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
 from dsq.nets.sdsfn import decode, encode
+from dsq.seeding import rng_for
 from dsq.shape.deformation import deform, undeform
 from dsq.shape.implicit import from_canonical, radial_distance, surface_radius, to_canonical
 from dsq.shape.primitive import DSQ
@@ -123,16 +124,17 @@ def _camera_axes(direction: np.ndarray) -> np.ndarray:
 
 
 def view_evidence(points: np.ndarray, viewpoint: np.ndarray, observed: int = 192, rays: int = 64,
-                  depths: int = 5, margin: float = FREE_MARGIN) -> ViewEvidence:
+                  depths: int = 5, margin: float = FREE_MARGIN, seed: int = 0) -> ViewEvidence:
     """The evidence of one view of ``points`` (n, 3) seen from ``viewpoint`` (3,), same frame.
 
     ``observed`` surface points and ``rays`` free-space rays are drawn from the cloud, with
     ``depths`` free-space samples per ray from ``margin`` in front of the hit point over the
-    object's size (the cloud's largest extent).
+    object's size (the cloud's largest extent). The draws come from ``rng_for(seed)``: the
+    evidence of a cloud depends on the cloud and the seed alone.
     """
     points = np.asarray(points, dtype=np.float64)
     viewpoint = check_viewpoint(points, viewpoint)
-    rng = np.random.default_rng(0)
+    rng = rng_for(seed)
     size = float(np.ptp(points, axis=0).max())
     depth = np.linalg.norm(points - viewpoint, axis=1)
     obs = points[rng.choice(len(points), size=min(observed, len(points)), replace=False)]

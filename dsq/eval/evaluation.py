@@ -1,73 +1,82 @@
 """Stage ``evaluate``: every method on the same test samples, scored by voxel IoU against the
-ground-truth mesh (the thesis's Tables 4.1 and 4.2).
+ground-truth mesh (the thesis's Tables 4.1 and 4.2, and the external meshes' table).
 
-Methods, each giving a union of DSQs in the object's mesh frame:
-
-==============  =======  ==================================================================
-method          table    what it does with the partial cloud of one view
-==============  =======  ==================================================================
-sdsfn           4.1      the whole cloud as one primitive → SDSFN (no segmentation)
-optim           4.1      the whole cloud → gradient-descent fit of the visible points
-sdsfn_refined   4.1      SDSFN's estimate → a few robust gradient steps on the visible points
-sdsfn_vis       4.1      SDSFN's estimate → visibility-consistent refinement (dsq.estimate.visibility),
-                         with a bent-tube alternative where the points cover an arc
-                         (dsq.estimate.hypotheses)
-optim_vis       4.1      gradient-descent fit with the free-space and silhouette terms added
-dsqnet          4.2      segmentation network → SDSFN per part (the recognition pipeline)
-dsqnet_vis      4.2      DSQNet's union → the same refinement and alternatives, all parts at once
-icp             4.2      the same segmentation → multi-start ICP per part against a library
-==============  =======  ==================================================================
-
-Table 4.1 covers the samples of the six primitive classes, Table 4.2 those of all twelve.
-The visibility methods see the view from its stored camera position (``EvalSample.camera``).
+The methods and their tables come from the registry (:mod:`dsq.methods`), their estimators
+from :mod:`dsq.estimate.methods`: Table 4.1 covers the samples of the six primitive classes,
+Table 4.2 those of all twelve, the external table the meshes no one here made
+(:mod:`dsq.eval.external`). The visibility methods see the view from its stored camera
+position (``EvalSample.camera``). A method's time is its own plus that of what it builds on
+(SDSFN under its refinements, the segmentation under DSQNet and ICP, the view's evidence).
 
 Work is spread over ``evaluate.workers`` workers (one torch thread each; spawned processes, or
-Ray tasks with ``cluster.backend: ray``, :mod:`dsq.workers`): one job
-per sample for the per-sample methods, and one job per chunk of ``evaluate.optim.batch``
-primitive samples for the optimisation baseline, whose starts and samples run as one torch
-batch (its ``time_ms`` is the chunk's time divided by its size). Timings are wall-clock
-inside a worker, with the other workers busy alongside.
+Ray tasks with ``cluster.backend: ray``, :mod:`dsq.workers`): one job per sample for the
+per-sample methods, and one job per chunk of ``evaluate.optim_batch`` primitive samples for
+the optimisation baseline, whose starts and samples run as one torch batch (its ``time_ms``
+is the chunk's time divided by its size). Timings are wall-clock inside a worker, with the
+other workers busy alongside.
 """
 
 from __future__ import annotations
 
+import json
 import time
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Mapping
 
 import numpy as np
 import torch
 
 from dsq import params_schema
 from dsq.config import Field, validate
-from dsq.data.resample import resample
-from dsq.estimate.hypotheses import refine_with_hypotheses
-from dsq.estimate.icp import icp_fit
-from dsq.estimate.optimisation import fit_by_optimisation, fitting_loss_cm2, refine
-from dsq.estimate.visibility import fit_with_visibility, view_evidence
-from dsq.eval.iou import iou_dsqs_mesh
+from dsq.estimate.methods import BATCHED, CloudEstimates, EstimateSettings, estimate_batch
+from dsq.estimate.optimisation import fitting_loss_cm2
 from dsq.eval.samples import EvalSample
+from dsq.methods import METHODS, table_methods
+from dsq.metrics.iou import iou_dsqs_mesh
 from dsq.objects.primitives import FAMILIES
-from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ, primitives_to_json
 from dsq.workers import Backend, run_in_workers
 
-#: Method → the thesis table it belongs to.
-METHODS: dict[str, str] = {
-    "sdsfn": "primitives",
-    "optim": "primitives",
-    "sdsfn_refined": "primitives",
-    "sdsfn_vis": "primitives",
-    "optim_vis": "primitives",
-    "dsqnet": "objects",
-    "dsqnet_vis": "objects",
-    "icp": "objects",
-}
 #: Observed points used for every method's fitting loss (an even subset of the view).
 LOSS_POINTS = 1024
 
 FIELDS: list[Field] = params_schema.EVALUATE
+
+
+@dataclass(frozen=True)
+class ExternalSettings:
+    """The external table: ``views_per_mesh`` rendered views of each external mesh."""
+
+    views_per_mesh: int
+
+
+@dataclass(frozen=True)
+class EvaluateSettings:
+    """The ``evaluate`` section, the methods' ``estimate`` settings, the synthesised classes
+    (the tables' rows) and the seed."""
+
+    views_per_object: int
+    iou_resolution: int
+    workers: int
+    optim_batch: int
+    external: ExternalSettings
+    estimate: EstimateSettings
+    classes: tuple[str, ...]
+    seed: int
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> "EvaluateSettings":
+        """Validate the stage's fields of ``params`` and build its settings."""
+        validate(dict(params), FIELDS)
+        return params_schema.build_settings(
+            cls, params, "evaluate", estimate=EstimateSettings.from_params(params),
+            classes=params_schema.build_settings(_Classes, params, "synth").classes, seed=params_schema.seed_of(params))
+
+
+@dataclass(frozen=True)
+class _Classes:
+    classes: tuple[str, ...]
 
 
 @dataclass
@@ -94,18 +103,23 @@ class Row:
         return out
 
 
-def _row(sample: EvalSample, method: str, dsqs: list[DSQ], seconds: float, cfg: dict[str, Any], root: Path,
-         loss_points: np.ndarray) -> Row:
-    iou = iou_dsqs_mesh(dsqs, root / sample.mesh, cfg["iou_resolution"]) if dsqs else 0.0
-    loss = fitting_loss_cm2(loss_points, dsqs) if dsqs else float("nan")
-    return Row(sample.sample_id, sample.object_id, sample.cls, sample.view, method, METHODS[method],
-               primitives_to_json(dsqs), sample.mesh, float(iou), 1000.0 * seconds, loss, len(dsqs))
+def _context(sample: Any, settings: EvaluateSettings) -> CloudEstimates:
+    return CloudEstimates(sample.points, sample.camera, settings.estimate, _STATE.get("recogniser"), "evaluate",
+                          (sample.sample_id,))
 
 
-def _even_subset(sample: EvalSample, count: int, tag: str, seed: int) -> np.ndarray:
-    """``count`` evenly spread points (count, 3) of the sample (voxel resampling, seeded)."""
-    pts, _ = resample(sample.points, count, rng_for(seed, tag, sample.sample_id), 0.0005)
-    return pts.astype(np.float64)
+def _row(sample: EvalSample, method: str, table: str, dsqs: list[DSQ], seconds: float, settings: EvaluateSettings,
+         root: Path, context: CloudEstimates) -> Row:
+    iou = iou_dsqs_mesh(dsqs, root / sample.mesh, settings.iou_resolution) if dsqs else 0.0
+    return Row(sample.sample_id, sample.object_id, sample.cls, sample.view, method, table,
+               primitives_to_json(dsqs), sample.mesh, float(iou), 1000.0 * seconds, _loss(context, dsqs), len(dsqs))
+
+
+def _loss(context: CloudEstimates, dsqs: list[DSQ]) -> float:
+    """The fitting loss (cm²) of ``dsqs`` on an even subset of the view's points."""
+    if not dsqs:
+        return float("nan")
+    return fitting_loss_cm2(context.resampled(context.points, LOSS_POINTS, "loss"), dsqs)
 
 
 # --------------------------------------------------------------------------- worker side
@@ -113,228 +127,152 @@ def _even_subset(sample: EvalSample, count: int, tag: str, seed: int) -> np.ndar
 _STATE: dict[str, Any] = {}
 
 
-def _init_worker(models_dir: str, device: str, threads: int) -> None:
+def _init_worker(models_dir: str, device: str, seed: int, threads: int) -> None:
     from dsq.estimate.recognition import Recogniser
 
     torch.set_num_threads(threads)
-    _STATE["recogniser"] = Recogniser.load(models_dir, device)
+    _STATE["recogniser"] = Recogniser.load(models_dir, device, seed)
 
 
-def _sample_job(job: tuple[EvalSample, bool, dict[str, Any], int, str]) -> list[Row]:
-    """The per-sample methods of one sample: sdsfn and sdsfn_refined (primitive classes
-    only), dsqnet and icp."""
-    sample, primitive, cfg, seed, root = job
-    recogniser = _STATE["recogniser"]
-    root_path = Path(root)
-    loss_points = _even_subset(sample, LOSS_POINTS, "evaluate-loss", seed)
-    # One view's evidence serves all three visibility methods; each is charged its build time.
-    start = time.perf_counter()
-    evidence = view_evidence(sample.points, sample.camera)
-    evidence_seconds = time.perf_counter() - start
-    vis = cfg["visibility"]
+def _sample_job(job: tuple[EvalSample, EvaluateSettings, str]) -> list[Row]:
+    """The per-sample methods of one sample: those of Table 4.1 (primitive classes only) but
+    the batched ones, then those of Table 4.2."""
+    sample, settings, root = job
+    context = _context(sample, settings)
+    tables = ("primitives", "objects") if sample.cls in FAMILIES else ("objects",)
     rows = []
-    with torch.no_grad():
-        if primitive:
-            start = time.perf_counter()
-            whole = recogniser.fit_parts(sample.points, np.zeros(len(sample.points), dtype=np.int64))
-            rows.append(_row(sample, "sdsfn", whole, time.perf_counter() - start, cfg, root_path, loss_points))
-    if primitive:
-        start = time.perf_counter()
-        pts = _even_subset(sample, cfg["optim"]["points"], "evaluate-optim", seed)
-        refined = refine([pts], whole, cfg["refine"]["steps"], cfg["refine"]["lr"])[0].dsq
-        seconds = time.perf_counter() - start
-        rows.append(_row(sample, "sdsfn_refined", [refined], seconds + rows[0].time_ms / 1000.0, cfg, root_path,
-                         loss_points))
-        start = time.perf_counter()
-        whole_labels = np.zeros(len(sample.points), dtype=np.int64)
-        visible = refine_with_hypotheses(sample.points, whole_labels, whole, sample.camera, vis["steps"], vis["lr"],
-                                         evidence=evidence)
-        seconds = time.perf_counter() - start + evidence_seconds
-        rows.append(_row(sample, "sdsfn_vis", visible, seconds + rows[0].time_ms / 1000.0, cfg, root_path,
-                         loss_points))
-        start = time.perf_counter()
-        fitted = fit_with_visibility(evidence, cfg["optim"]["starts"], vis["optim_iterations"], cfg["optim"]["lr"])
-        rows.append(_row(sample, "optim_vis", [fitted], time.perf_counter() - start + evidence_seconds, cfg, root_path,
-                         loss_points))
-    with torch.no_grad():
-        start = time.perf_counter()
-        labels = recogniser.segment(sample.points)
-        seg_seconds = time.perf_counter() - start
-        start = time.perf_counter()
-        parts = recogniser.fit_parts(sample.points, labels)
-        dsqnet_seconds = seg_seconds + time.perf_counter() - start
-        rows.append(_row(sample, "dsqnet", parts, dsqnet_seconds, cfg, root_path, loss_points))
-    start = time.perf_counter()
-    refined_parts = refine_with_hypotheses(sample.points, labels, parts, sample.camera, vis["steps"], vis["lr"],
-                                           evidence=evidence)
-    rows.append(_row(sample, "dsqnet_vis", refined_parts,
-                     dsqnet_seconds + time.perf_counter() - start + evidence_seconds, cfg, root_path, loss_points))
-    start = time.perf_counter()
-    icp_cfg = cfg["icp"]
-    view = sample.points.mean(axis=0) - sample.camera
-    fitted = []
-    for part in np.unique(labels):
-        segment = sample.points[labels == part]
-        pts, _ = resample(segment, icp_cfg["points"], rng_for(seed, "evaluate-icp", sample.sample_id, int(part)), 0.0005)
-        result = icp_fit(pts.astype(np.float64), view, icp_cfg["values"], icp_cfg["refine_top"],
-                         icp_cfg["template_points"], icp_cfg["max_distance"], icp_cfg["fitness_distance"],
-                         icp_cfg["iterations"], seed)
-        fitted.append(result.dsq)
-    rows.append(_row(sample, "icp", fitted, seg_seconds + time.perf_counter() - start, cfg, root_path, loss_points))
+    for table in tables:
+        for method in table_methods(table):
+            if method in BATCHED:
+                continue
+            dsqs = context.estimate(method)
+            rows.append(_row(sample, method, table, dsqs, context.seconds(method), settings, Path(root), context))
     return rows
 
 
-def _external_job(job: tuple[Any, dict[str, Any], int]) -> list[Row]:
+def _external_job(job: tuple[Any, EvaluateSettings]) -> list[Row]:
     """Every method of the external table on one external sample (:mod:`dsq.eval.external`)."""
-    import json
+    from dsq.eval.external import NAIVE_SHAPES
+    from dsq.metrics.iou import iou_meshes
 
-    from dsq.eval.external import visible_box, visible_hull
-    from dsq.eval.iou import iou_meshes
-
-    sample, cfg, seed = job
-    recogniser = _STATE["recogniser"]
-    res = cfg["iou_resolution"]
-    loss_points = resample(sample.points, LOSS_POINTS, rng_for(seed, "evaluate-loss", sample.sample_id), 0.0005)[0]
+    sample, settings = job
+    context = _context(sample, settings)
+    res = settings.iou_resolution
     rows: list[Row] = []
-
-    def add(method: str, dsqs: list[DSQ] | None, seconds: float, iou: float | None = None) -> None:
-        if iou is None:
+    for method in table_methods("external"):
+        if METHODS[method].kind == "points":  # a naive completion: a mesh, scored as one
+            start = time.perf_counter()
+            shape = NAIVE_SHAPES[method](sample.points)
+            seconds, dsqs = time.perf_counter() - start, []
+            iou = iou_meshes(shape, sample.mesh, res)
+        else:
+            if method in BATCHED:
+                dsqs = context.step(method, lambda m=method: estimate_batch(m, [context])[0])
+            else:
+                dsqs = context.estimate(method)
+            seconds = context.seconds(method)
             iou = iou_dsqs_mesh(dsqs, sample.mesh, res) if dsqs else 0.0
-        loss = fitting_loss_cm2(loss_points.astype(np.float64), dsqs) if dsqs else float("nan")
         rows.append(Row(sample.sample_id, sample.name, sample.name, sample.view, method, "external",
-                        primitives_to_json(dsqs or []), f"pybullet_data/{sample.name}", float(iou), 1000.0 * seconds,
-                        loss, len(dsqs or []), json.dumps(np.round(sample.pose, 9).tolist())))
-
-    start = time.perf_counter()
-    with torch.no_grad():
-        labels = recogniser.segment(sample.points)
-        parts = recogniser.fit_parts(sample.points, labels)
-    dsqnet_seconds = time.perf_counter() - start
-    add("dsqnet", parts, dsqnet_seconds)
-    start = time.perf_counter()
-    add("dsqnet_vis", refine_with_hypotheses(sample.points, labels, parts, sample.camera, cfg["visibility"]["steps"],
-                                          cfg["visibility"]["lr"]),
-        dsqnet_seconds + time.perf_counter() - start)
-    start = time.perf_counter()
-    with torch.no_grad():
-        whole = recogniser.fit_parts(sample.points, np.zeros(len(sample.points), dtype=np.int64))
-    add("sdsfn", whole, time.perf_counter() - start)
-    start = time.perf_counter()
-    pts = resample(sample.points, cfg["optim"]["points"], rng_for(seed, "evaluate-optim", sample.sample_id), 0.0005)[0]
-    fit = fit_by_optimisation([pts.astype(np.float64)], cfg["optim"]["starts"], cfg["optim"]["iterations"],
-                              cfg["optim"]["lr"])[0]
-    add("optim", [fit.dsq], time.perf_counter() - start)
-    for method, naive in (("hull", visible_hull), ("box", visible_box)):
-        start = time.perf_counter()
-        shape = naive(sample.points)
-        add(method, None, time.perf_counter() - start, iou_meshes(shape, sample.mesh, res))
+                        primitives_to_json(dsqs), f"pybullet_data/{sample.name}", float(iou), 1000.0 * seconds,
+                        _loss(context, dsqs), len(dsqs), json.dumps(np.round(sample.pose, 9).tolist())))
     return rows
 
 
-def _optim_job(job: tuple[list[EvalSample], dict[str, Any], int, str]) -> list[Row]:
-    """The optimisation baseline on a chunk of primitive samples, as one batch."""
-    samples, cfg, seed, root = job
-    o = cfg["optim"]
+def _batch_job(job: tuple[str, list[EvalSample], EvaluateSettings, str]) -> list[Row]:
+    """A batched method (the optimisation baseline) on a chunk of primitive samples, as one batch."""
+    method, samples, settings, root = job
+    contexts = [_context(s, settings) for s in samples]
     start = time.perf_counter()
-    clouds = [_even_subset(s, o["points"], "evaluate-optim", seed) for s in samples]
-    fits = fit_by_optimisation(clouds, o["starts"], o["iterations"], o["lr"])
+    fits = estimate_batch(method, contexts)
     per_sample = (time.perf_counter() - start) / len(samples)
-    return [_row(s, "optim", [f.dsq], per_sample, cfg, Path(root), _even_subset(s, LOSS_POINTS, "evaluate-loss", seed))
-            for s, f in zip(samples, fits)]
+    return [_row(s, method, "primitives", dsqs, per_sample, settings, Path(root), c)
+            for s, dsqs, c in zip(samples, fits, contexts)]
 
 
 # --------------------------------------------------------------------------- driver
 
 
-def _jobs(samples: list[EvalSample], cfg: dict[str, Any], seed: int, root: Path) -> list[tuple[str, Any]]:
+def _jobs(samples: list[EvalSample], settings: EvaluateSettings, root: Path) -> list[tuple[str, Any]]:
     primitive = [s for s in samples if s.cls in FAMILIES]
-    chunk = cfg["optim"]["batch"]
-    jobs: list[tuple[str, Any]] = [
-        ("optim", (primitive[i : i + chunk], cfg, seed, str(root))) for i in range(0, len(primitive), chunk)
-    ]
-    jobs += [("sample", (s, s.cls in FAMILIES, cfg, seed, str(root))) for s in samples]
+    chunk = settings.optim_batch
+    batched = [m for m in table_methods("primitives") if m in BATCHED]
+    jobs: list[tuple[str, Any]] = [("batch", (m, primitive[i : i + chunk], settings, str(root)))
+                                   for m in batched for i in range(0, len(primitive), chunk)]
+    jobs += [("sample", (s, settings, str(root))) for s in samples]
     return jobs
 
 
 def _run(job: tuple[str, Any]) -> list[Row]:
     kind, payload = job
-    return {"optim": _optim_job, "external": _external_job, "sample": _sample_job}[kind](payload)
+    return {"batch": _batch_job, "external": _external_job, "sample": _sample_job}[kind](payload)
 
 
-def run_methods(samples: list[EvalSample], params: dict[str, Any], models_dir: Path, root: Path,
-                device: str = "cpu", progress: bool = False, external: list[Any] = ()) -> list[Row]:
-    """Every method on every sample (and the external table's on every ``external`` sample);
-    rows in sample order, then method order."""
-    validate(params, FIELDS)
-    cfg, seed = params["evaluate"], params["seed"]
-    jobs = _jobs(samples, cfg, seed, root) + [("external", (s, cfg, seed)) for s in external]
-    results = run_in_workers(_run, jobs, cfg["workers"], _init_worker, (str(models_dir), device), progress,
-                             "evaluate", Backend.from_params(params))
+def run_methods(samples: list[EvalSample], settings: EvaluateSettings, backend: Backend, models_dir: Path,
+                root: Path, device: str = "cpu", progress: bool = False, external: list[Any] = ()) -> list[Row]:
+    """Every method on every sample (and the external table's on every ``external`` sample),
+    on ``settings.workers`` workers of ``backend``; rows in sample order, then registry order."""
+    jobs = _jobs(samples, settings, root) + [("external", (s, settings)) for s in external]
+    results = run_in_workers(_run, jobs, settings.workers, _init_worker, (str(models_dir), device, settings.seed),
+                             progress, "evaluate", backend)
     order = {s.sample_id: i for i, s in enumerate([*samples, *external])}
-    method_order = {m: i for i, m in enumerate([*METHODS, "hull", "box"])}
+    method_order = {m: i for i, m in enumerate(METHODS)}
     rows = [r for batch in results for r in batch]
     return sorted(rows, key=lambda r: (order[r.sample_id], method_order[r.method]))
 
 
 def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_dir: Path, out_dir: Path,
-                       thesis_path: Path, root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
+                       root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
-    objects.csv, metrics.json, figures/} and return the metrics."""
-    from dsq.atomic import atomic_dir, check_output_dir, claim_results_dir, open_results_dir, write_json
+    objects.csv, external.csv, metrics.json} and return the metrics (the figures are the
+    report stage's)."""
+    from dsq.atomic import claim_results_dir, open_results_dir, write_json
     from dsq.environment import package_versions
-    from dsq.eval import figures, tables
+    from dsq.eval import tables
+    from dsq.eval.external import external_samples
     from dsq.eval.samples import test_samples
-    from dsq.eval.thesis import load_thesis
     from dsq.hardware import describe
     from dsq.nets.model_file import load_payload
+    from dsq.render.settings import RenderSettings
+    from dsq.tables import write_csv
 
-    validate(params, FIELDS)
-    Backend.from_params(params).check()  # backend ray without Ray: one line, before any work
-    cfg = params["evaluate"]
+    settings = EvaluateSettings.from_params(params)
+    backend = Backend.from_params(params)
+    backend.check()  # backend ray without Ray: one line, before any work
+    render = RenderSettings.from_params(params)
     claim_results_dir(out_dir)  # a user's folder is refused before any work
-    check_output_dir(out_dir / "figures", "evaluate")
-    thesis = load_thesis(thesis_path)
     for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
     started = time.perf_counter()
-    samples = test_samples(objects_dir, views_dir, params["seed"], cfg["views_per_object"])
-    from dsq.eval.external import external_samples
-    from dsq.render.settings import RenderSettings
-
-    external = external_samples(params["seed"], cfg["external"]["views_per_mesh"], RenderSettings.from_params(params))
-    rows = [r.as_dict() for r in run_methods(samples, params, models_dir, root, "cpu", progress, external)]
+    samples = test_samples(objects_dir, views_dir, settings.seed, settings.views_per_object)
+    external = external_samples(settings.seed, settings.external.views_per_mesh, render)
+    rows = [r.as_dict() for r in run_methods(samples, settings, backend, models_dir, root, "cpu", progress, external)]
     methods_seconds = time.perf_counter() - started
 
-    classes = list(params["synth"]["classes"])
     summaries = {
-        "primitives": tables.summarise(rows, "primitives", [c for c in classes if c in FAMILIES]),
-        "objects": tables.summarise(rows, "objects", classes),
+        "primitives": tables.summarise(rows, "primitives", [c for c in settings.classes if c in FAMILIES]),
+        "objects": tables.summarise(rows, "objects", list(settings.classes)),
+        "external": tables.summarise(rows, "external", sorted({s.name for s in external})),
     }
     open_results_dir(out_dir)
     tables.write_predictions(rows, out_dir / "predictions.parquet")
-    external_summary = tables.summarise(rows, "external", sorted({s.name for s in external}))
-    for name, summary in {**summaries, "external": external_summary}.items():
+    for name, summary in summaries.items():
         if summary:
-            tables.write_csv(summary, out_dir / f"{name}.csv")
-    with atomic_dir(out_dir / "figures", "evaluate") as tmp:
-        figures.iou_bars(summaries, thesis, tmp / "iou_bars.png")
-        for name in summaries:
-            figures.gallery(samples, rows, name, tmp / f"gallery_{name}.png", cfg["gallery_per_class"], root)
+            write_csv(summary, out_dir / f"{name}.csv")
     metrics = {
-        **tables.headline({**summaries, "external": external_summary}),
+        **tables.headline(summaries),
         "external_samples": len(external),
         "methods_seconds": methods_seconds,
         "samples": len(samples),
         "test_objects": len({s.object_id for s in samples}),
-        "views_per_object": cfg["views_per_object"],
-        "views_rendered": params["render"]["views"],
-        "icp_values": cfg["icp"]["values"],
-        "iou_resolution": cfg["iou_resolution"],
-        "seconds": time.perf_counter() - started,  # the whole stage, figures included
-        "workers": cfg["workers"],
+        "views_per_object": settings.views_per_object,
+        "views_rendered": render.views,
+        "icp_values": settings.estimate.icp.values,
+        "iou_resolution": settings.iou_resolution,
+        "seconds": time.perf_counter() - started,
+        "workers": settings.workers,
         "hardware": describe(),
         "environment": package_versions(),
-        "profile": params.get("profile", ""),
+        "profile": params_schema.profile_of(params),
     }
     write_json(metrics, out_dir / "metrics.json")
     return metrics

@@ -20,7 +20,8 @@ from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
 
-__all__ = ["EXTERNAL_MESHES", "ExternalSample", "external_mesh", "external_samples", "visible_hull", "visible_box"]
+__all__ = ["EXTERNAL_MESHES", "ExternalSample", "NAIVE_SHAPES", "external_mesh", "external_samples", "visible_box",
+           "visible_hull"]
 
 #: pybullet_data meshes (relative to ``pybullet_data.getDataPath()``) that are watertight once
 #: their texture seams are merged: free-form animals, a ball, a torus, toys and three of its
@@ -106,3 +107,8 @@ def visible_box(points: np.ndarray) -> trimesh.Trimesh:
     """The oriented bounding box of the visible points (n, 3), as a mesh."""
     transform, extents = trimesh.bounds.oriented_bounds(points)
     return trimesh.creation.box(extents=extents, transform=np.linalg.inv(transform))
+
+
+#: The registry's naive completions (``kind == "points"`` methods of the external table) →
+#: the mesh each makes of the visible points.
+NAIVE_SHAPES = {"hull": visible_hull, "box": visible_box}

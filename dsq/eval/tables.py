@@ -1,6 +1,7 @@
 """The evaluation's tables: ``predictions.parquet`` (one row per sample and method) and its
 summaries ``primitives.csv`` (Table 4.1), ``objects.csv`` (Table 4.2) and ``external.csv``
-(objects no one in the project made, :mod:`dsq.eval.external`; one row per mesh).
+(objects no one in the project made, :mod:`dsq.eval.external`; one row per mesh), written
+with :func:`dsq.tables.write_csv`.
 
 Each summary has one row per class and a final ``all`` row (over every sample of the table),
 with, per method, the IoU mean, its (population) standard deviation, the mean fitting loss
@@ -10,8 +11,6 @@ samples, the same for every method of a table.
 
 from __future__ import annotations
 
-import csv
-import io
 from pathlib import Path
 from typing import Any, Sequence
 
@@ -20,6 +19,7 @@ import pyarrow as pa
 import pyarrow.parquet as pq
 
 from dsq.atomic import atomic_file
+from dsq.methods import table_methods
 
 #: Arrow schema of ``reports/eval/predictions.parquet`` (DESIGN.md §5, plus table, fitting loss
 #: and part count).
@@ -41,13 +41,6 @@ PREDICTION_SCHEMA = pa.schema([
     ("mesh_pose", pa.string()),
 ])
 
-TABLE_METHODS: dict[str, tuple[str, ...]] = {
-    "primitives": ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis"),
-    "objects": ("dsqnet", "icp", "dsqnet_vis"),
-    "external": ("dsqnet", "dsqnet_vis", "sdsfn", "optim", "hull", "box"),
-}
-
-
 def write_predictions(rows: Sequence[dict[str, Any]], path: Path) -> None:
     """Write the prediction rows (dicts with the :data:`PREDICTION_SCHEMA` columns)."""
     table = pa.Table.from_pylist(list(rows), schema=PREDICTION_SCHEMA)
@@ -55,15 +48,10 @@ def write_predictions(rows: Sequence[dict[str, Any]], path: Path) -> None:
         pq.write_table(table, tmp, compression="zstd")
 
 
-def read_predictions(path: Path) -> list[dict[str, Any]]:
-    """The rows of a ``predictions.parquet``."""
-    return pq.read_table(path).to_pylist()
-
-
 def summarise(rows: Sequence[dict[str, Any]], table: str, classes: Sequence[str]) -> list[dict[str, Any]]:
     """The summary rows of one table (see the module docstring), classes in ``classes`` order
     (those without samples left out), then ``all``."""
-    methods = TABLE_METHODS[table]
+    methods = table_methods(table)
     mine = [r for r in rows if r["table"] == table]
     out = []
     for cls in [*classes, "all"]:
@@ -87,39 +75,6 @@ def summarise(rows: Sequence[dict[str, Any]], table: str, classes: Sequence[str]
     return out
 
 
-def write_csv(summary: Sequence[dict[str, Any]], path: Path, columns: Sequence[str] | None = None) -> None:
-    """Write summary rows as CSV (floats with 6 significant digits). ``columns`` name the
-    header (default: the first row's keys), so that a table with no rows is a header line."""
-    if columns is None:
-        if not summary:
-            raise ValueError(f"{path.name}: no rows and no columns to write")
-        columns = list(summary[0])
-    buffer = io.StringIO()
-    writer = csv.DictWriter(buffer, fieldnames=list(columns), lineterminator="\n")
-    writer.writeheader()
-    for row in summary:
-        writer.writerow({k: (f"{v:.6g}" if isinstance(v, float) else v) for k, v in row.items()})
-    with atomic_file(path) as tmp:
-        tmp.write_text(buffer.getvalue())
-
-
-def read_csv(path: Path) -> list[dict[str, Any]]:
-    """Summary rows back from CSV: ``count`` as int, other numeric cells as float, the rest
-    (class, object, method names) as text."""
-    with open(path, newline="") as f:
-        rows = list(csv.DictReader(f))
-    for row in rows:
-        for key, value in row.items():
-            if key == "count":
-                row[key] = int(value)
-                continue
-            try:
-                row[key] = float(value)
-            except ValueError:
-                pass
-    return rows
-
-
 def headline(summaries: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
     """Headline numbers of both tables: mean IoU and median time per method, SDSFN's margins."""
     out: dict[str, Any] = {}
@@ -129,9 +84,9 @@ def headline(summaries: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
             continue
         out[table] = {
             "count": overall["count"],
-            "iou_mean": {m: overall[f"{m}_iou_mean"] for m in TABLE_METHODS[table]},
-            "fit_loss_cm2": {m: overall[f"{m}_fit_loss_cm2"] for m in TABLE_METHODS[table]},
-            "time_ms_median": {m: overall[f"{m}_time_ms_median"] for m in TABLE_METHODS[table]},
+            "iou_mean": {m: overall[f"{m}_iou_mean"] for m in table_methods(table)},
+            "fit_loss_cm2": {m: overall[f"{m}_fit_loss_cm2"] for m in table_methods(table)},
+            "time_ms_median": {m: overall[f"{m}_time_ms_median"] for m in table_methods(table)},
         }
     if "primitives" in out:
         iou = out["primitives"]["iou_mean"]

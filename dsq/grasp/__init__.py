@@ -1,10 +1,12 @@
-"""Antipodal grasp planning on a union of DSQs (thesis §3.2), see docs/grasping.md.
+"""Antipodal grasp planning on a union of DSQs (thesis §3.2) and its baselines, see docs/grasping.md.
 
 - :mod:`dsq.grasp.intersect`: line/surface intersections by safeguarded Newton;
 - :mod:`dsq.grasp.frames`: the DESIGN.md §6 gripper frame from a contact pair;
 - :mod:`dsq.grasp.antipodal`: surface samples → antipodal pairs → gripper candidates;
 - :mod:`dsq.grasp.hand`: the Panda hand (pybullet's URDF and meshes) and its collision tests;
-- :mod:`dsq.grasp.selection`: the score and :func:`plan_grasps`, the whole planner;
+- :mod:`dsq.grasp.planner`: :class:`PlannerSettings`, the score and :func:`~dsq.grasp.planner.plan`,
+  the skeleton every planner runs with its :class:`~dsq.grasp.planner.PlannerGeometry`;
+- :mod:`dsq.grasp.selection`: :func:`plan_grasps`, the DSQ planner;
 - :mod:`dsq.grasp.obb`: the bounding-box baseline (the observed points' gravity-aligned box);
 - :mod:`dsq.grasp.hull`: the visible-hull baseline (the antipodal planner on the points' hull);
 - :mod:`dsq.grasp.raw`: the raw-points diagnostic planner.
@@ -13,7 +15,8 @@
 from dsq.grasp.antipodal import AntipodalPairs, GraspCandidates, grasp_candidates
 from dsq.grasp.hand import ObjectCollider, PandaHand, load_panda_hand, table_collisions
 from dsq.grasp.intersect import UnionHit, farthest_intersection, intersect_primitives
-from dsq.grasp.selection import Grasp, grasp_scores, plan_grasps
+from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, grasp_scores
+from dsq.grasp.selection import plan_grasps
 
 __all__ = [
     "AntipodalPairs",
@@ -21,6 +24,9 @@ __all__ = [
     "GraspCandidates",
     "ObjectCollider",
     "PandaHand",
+    "PlannerGeometry",
+    "PlannerSettings",
+    "Proposal",
     "UnionHit",
     "farthest_intersection",
     "grasp_candidates",

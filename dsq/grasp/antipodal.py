@@ -64,6 +64,12 @@ class GraspCandidates:
     def __len__(self) -> int:
         return len(self.widths)
 
+    @classmethod
+    def empty(cls) -> "GraspCandidates":
+        """No candidates: poses (0, 4, 4), widths and quality (0,), contacts (0, 2, 3), pair (0,)."""
+        nothing = np.zeros(0)
+        return cls(np.zeros((0, 4, 4)), nothing, nothing, np.zeros((0, 2, 3)), nothing.astype(np.int64))
+
     def subset(self, index: np.ndarray) -> "GraspCandidates":
         """The candidates selected by an integer or boolean ``index``."""
         return GraspCandidates(

@@ -49,8 +49,3 @@ def gripper_poses(centres: np.ndarray, closing: np.ndarray, angles: np.ndarray) 
 def approach_axes(poses: np.ndarray) -> np.ndarray:
     """Approach directions (the pose z axes) of gripper poses (g, 4, 4) → (g, 3)."""
     return np.asarray(poses)[..., :3, 2]
-
-
-def closing_axes(poses: np.ndarray) -> np.ndarray:
-    """Closing directions (the pose y axes) of gripper poses (g, 4, 4) → (g, 3)."""
-    return np.asarray(poses)[..., :3, 1]

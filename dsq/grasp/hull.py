@@ -13,7 +13,8 @@ other projections are inside the hull anyway), so qhull gets n + h points, h tha
 vertex count (tens).
 
 On that convex polytope {x : N x <= b} (outward unit face normals N (f, 3), offsets b (f,))
-the DSQ planner's steps (:func:`dsq.grasp.selection.plan_grasps`) run unchanged in substance:
+the DSQ planner's steps run unchanged in substance (the skeleton :func:`dsq.grasp.planner.plan`,
+with :class:`HullGeometry` supplying steps 1, 2 and the two collision tests):
 
 1. area-weighted surface samples with their face normals (seeded by ``rng``);
 2. antipodal pairs: the line p − t n leaves a convex polytope once, at the closed-form exit
@@ -23,15 +24,15 @@ the DSQ planner's steps (:func:`dsq.grasp.selection.plan_grasps`) run unchanged 
    smaller cosine to the contact line);
 3. ``rotations`` poses per pair (:func:`dsq.grasp.antipodal.pair_grasps`), fingers opened
    to width + clearance (:func:`dsq.grasp.hand.grasp_openings`), the score
-   (:func:`dsq.grasp.selection.grasp_scores`: top-down first, ties by quality);
+   (:func:`dsq.grasp.planner.grasp_scores`: top-down first, ties by quality);
 4. walking the candidates by score: the exact table test
    (:func:`dsq.grasp.hand.table_collisions`) and the sound inscribed-box pre-filter on the
    surface samples (:func:`dsq.grasp.hand.certain_collisions`) until ``max_checked`` pass,
    then the exact hand/hull test (:class:`ConvexCollider`: fcl triangle BVHs plus the two
    containment tests that a convex pair needs).
 
-Only what is specific to a convex polytope is written here: the closed-form exit search
-(fed to :func:`dsq.grasp.antipodal.pairs_from_exits`, the test of
+Only what is specific to a convex polytope is written here: the hull, its samples, the
+closed-form exit search (fed to :func:`dsq.grasp.antipodal.pairs_from_exits`, the test of
 :func:`~dsq.grasp.antipodal.antipodal_pairs`) and the containment half of the hand test
 (:class:`ConvexCollider`, on :class:`dsq.grasp.hand.MeshCollider`'s broad and narrow
 phases). The box baseline (:mod:`dsq.grasp.obb`) shares :class:`ConvexCollider`.
@@ -44,18 +45,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from dsq.grasp.antipodal import (
-    MAX_ANGLE,
-    MAX_WIDTH,
-    MIN_WIDTH,
-    ROTATIONS,
-    AntipodalPairs,
-    pair_grasps,
-    pairs_from_exits,
-)
+from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps, pairs_from_exits
 from dsq.grasp.frames import perpendicular
-from dsq.grasp.hand import CLEARANCE, TABLE_MARGIN, MeshCollider, PandaHand, grasp_openings, load_panda_hand
-from dsq.grasp.selection import TIE_WEIGHT, Grasp, grasp_scores, grasps_from, prefiltered, rank, unit
+from dsq.grasp.hand import MeshCollider, PandaHand, certain_collisions
+from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan, unit
 
 #: Denominators N_i · d below this count as parallel to the face (no exit through it).
 _PARALLEL = 1e-12
@@ -220,22 +213,53 @@ class ConvexCollider(MeshCollider):
         return hit
 
 
+class HullGeometry(PlannerGeometry):
+    """The support-extruded convex hull of a view (:func:`support_hull`) as a planner geometry:
+    area-uniform hull samples (:func:`sample_polytope`), closed-form exits
+    (:func:`polytope_pairs`), the inscribed-box pre-filter on the samples as cheap test and
+    :class:`ConvexCollider` as exact test.
+
+    ``points`` (n, 3) the observed cloud (finite), ``table_point`` (3,), ``table_normal``
+    (3,) (pointing up) the plane the hull is extruded to. ``polytope`` is None when the hull
+    has no volume (then nothing is proposed).
+    """
+
+    def __init__(self, points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray) -> None:
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(points)):
+            raise ValueError("plan_hull_grasps: the cloud has non-finite points")
+        self.polytope = support_hull(points, table_point, unit(table_normal))
+
+    def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: PandaHand) -> Proposal:
+        """``settings.samples`` hull samples (samples, 3), one pair each at most, ``rotations``
+        poses per pair; the samples feed the cheap test."""
+        if self.polytope is None:
+            return Proposal.empty()
+        surface, normals = sample_polytope(self.polytope, settings.samples, rng)
+        pairs = polytope_pairs(
+            self.polytope, surface, normals, settings.max_angle, settings.min_width, settings.max_width
+        )
+        return Proposal(pair_grasps(pairs, settings.rotations), surface)
+
+    def cheap_collisions(
+        self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray
+    ) -> np.ndarray:
+        """(c,) bool: a hull sample of ``points`` (n, 3) inside a link's inscribed box (sound)."""
+        return certain_collisions(hand, poses, openings, points)
+
+    def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
+        """(c,) bool: the hand meets the hull (:class:`ConvexCollider`, exact)."""
+        assert self.polytope is not None  # there are candidates only when there is a hull
+        return ConvexCollider(self.polytope, hand).collisions(poses, openings)
+
+
 def plan_hull_grasps(
     points: np.ndarray,
     table_point: np.ndarray,
     table_normal: np.ndarray,
     rng: np.random.Generator,
     viewpoint: np.ndarray | None = None,
-    samples: int = 300,
-    rotations: int = ROTATIONS,
-    max_checked: int = 200,
-    max_grasps: int | None = None,
-    max_angle: float = MAX_ANGLE,
-    min_width: float = MIN_WIDTH,
-    max_width: float = MAX_WIDTH,
-    clearance: float = CLEARANCE,
-    table_margin: float = TABLE_MARGIN,
-    tie_weight: float = TIE_WEIGHT,
+    settings: PlannerSettings | None = None,
     hand: PandaHand | None = None,
 ) -> list[Grasp]:
     """Collision-free antipodal grasps on the support-extruded convex hull of the view, best
@@ -243,37 +267,12 @@ def plan_hull_grasps(
 
     ``points`` (n, 3) the object's observed cloud (world frame, table removed);
     ``table_point`` (3,), ``table_normal`` (3,) (pointing up) the support plane; ``rng``
-    seeds the ``samples`` hull surface samples; ``viewpoint`` (3,) the camera centre, unused
-    (a convex hull needs no normal orientation; accepted for the planners' common signature).
-    The other arguments are :func:`dsq.grasp.selection.plan_grasps`'. Empty list when the
-    hull has no volume or nothing fits the hand.
+    seeds the ``settings.samples`` hull surface samples; ``viewpoint`` (3,) the camera centre,
+    unused (a convex hull needs no normal orientation; accepted for the planners' common
+    signature). ``settings`` (default :class:`~dsq.grasp.planner.PlannerSettings`) as in
+    :func:`dsq.grasp.selection.plan_grasps`. Empty list when the hull has no volume or
+    nothing fits the hand.
     """
     del viewpoint
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(points)):
-        raise ValueError("plan_hull_grasps: the cloud has non-finite points")
-    if samples < 1 or max_checked < 1:
-        raise ValueError(
-            f"plan_hull_grasps needs samples >= 1 and max_checked >= 1, got {samples}, {max_checked}"
-        )
-    normal = unit(table_normal)
-    polytope = support_hull(points, table_point, normal)
-    if polytope is None:
-        return []
-    hand = hand or load_panda_hand()
-    surface, normals = sample_polytope(polytope, samples, rng)
-    pairs = polytope_pairs(polytope, surface, normals, max_angle, min_width, max_width)
-    candidates = pair_grasps(pairs, rotations)
-    if len(candidates) == 0:
-        return []
-    openings = grasp_openings(candidates.widths, hand, clearance)
-    scores = grasp_scores(candidates.poses, candidates.quality, normal, tie_weight, max_angle)
-
-    order = prefiltered(candidates, openings, rank(scores), hand, surface, table_point, normal, table_margin,
-                        max_checked)
-    if order.size == 0:
-        return []
-    order = order[~ConvexCollider(polytope, hand).collisions(candidates.poses[order], openings[order])]
-    if max_grasps is not None:
-        order = order[:max_grasps]
-    return grasps_from(candidates, openings, scores, order)
+    geometry = HullGeometry(points, table_point, table_normal)
+    return plan(geometry, table_point, table_normal, rng, settings, hand)

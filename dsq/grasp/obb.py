@@ -37,7 +37,7 @@ and quality 1 (a box's opposite faces are exactly antipodal); candidates outside
 [min_width, max_width], reaching the table (:func:`dsq.grasp.hand.table_collisions`) or
 touching the box (:class:`dsq.grasp.hull.ConvexCollider`, fingers opened to width +
 clearance) are dropped; the rest are ranked by the DSQ planner's score
-(:func:`dsq.grasp.selection.grasp_scores`: top-down first), in the order above on ties
+(:func:`dsq.grasp.planner.grasp_scores`: top-down first), in the order above on ties
 (narrow closing axis first, then deep, then centred). The box is as wide as the points'
 extremes, so sensor noise widens it by about the noise amplitude (a few mm), which only
 opens the fingers a little wider.
@@ -50,17 +50,10 @@ from dataclasses import dataclass
 import numpy as np
 from scipy.spatial import ConvexHull, QhullError
 
-from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, GraspCandidates
-from dsq.grasp.hand import (
-    CLEARANCE,
-    TABLE_MARGIN,
-    PandaHand,
-    grasp_openings,
-    load_panda_hand,
-    table_collisions,
-)
+from dsq.grasp.antipodal import MAX_WIDTH, MIN_WIDTH, GraspCandidates
+from dsq.grasp.hand import PandaHand
 from dsq.grasp.hull import ConvexCollider, Polytope, plane_basis
-from dsq.grasp.selection import TIE_WEIGHT, Grasp, grasp_scores, grasps_from, rank, unit
+from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan, unit
 
 #: Gap (m) kept between the palm and the box's face it approaches.
 PALM_GAP = 0.005
@@ -250,12 +243,51 @@ def box_grasps(
             for sign in (1.0, -1.0):
                 add(sign * closing, approach, origin, width, 1)
     if not origins:
-        empty = np.zeros(0)
-        return GraspCandidates(np.zeros((0, 4, 4)), empty, empty, np.zeros((0, 2, 3)), empty.astype(np.int64))
+        return GraspCandidates.empty()
     y, z, o = np.array(closings), np.array(approaches), np.array(origins)
     w = np.array(widths)
     contacts = np.stack([o - 0.5 * w[:, None] * y, o + 0.5 * w[:, None] * y], axis=1)
     return GraspCandidates(_frames(y, z, o), w, np.ones(len(w)), contacts, np.array(family))
+
+
+class BoxGeometry(PlannerGeometry):
+    """The gravity-aligned bounding box of a view (:func:`fit_support_box`) as a planner
+    geometry: its face-pair grasps (:func:`box_grasps`, deterministic: no samples, no spins)
+    and :class:`dsq.grasp.hull.ConvexCollider` on the box as exact test (no cheap test: a
+    box has a few dozen candidates at most).
+
+    ``points`` (n, 3) the observed cloud (finite), ``table_point`` (3,), ``table_normal``
+    (3,) (pointing up) the plane the box rests on; ``palm_gap``, ``table_gap`` as in
+    :func:`box_grasps`. ``box`` is None when the view has no box (then nothing is proposed).
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        table_point: np.ndarray,
+        table_normal: np.ndarray,
+        palm_gap: float = PALM_GAP,
+        table_gap: float = TABLE_GAP,
+    ) -> None:
+        points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(points)):
+            raise ValueError("plan_obb_grasps: the cloud has non-finite points")
+        self.box = fit_support_box(points, table_point, unit(table_normal))
+        self.palm_gap, self.table_gap = palm_gap, table_gap
+
+    def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: PandaHand) -> Proposal:
+        """The box's candidates whose width is in [``min_width``, ``max_width``]; ``rng``,
+        ``samples`` and ``rotations`` are unused."""
+        if self.box is None:
+            return Proposal.empty()
+        return Proposal(
+            box_grasps(self.box, hand, settings.min_width, settings.max_width, self.palm_gap, self.table_gap)
+        )
+
+    def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
+        """(c,) bool: the hand meets the box (:class:`dsq.grasp.hull.ConvexCollider`, exact)."""
+        assert self.box is not None  # there are candidates only when there is a box
+        return ConvexCollider(self.box.polytope(), hand).collisions(poses, openings)
 
 
 def plan_obb_grasps(
@@ -264,16 +296,10 @@ def plan_obb_grasps(
     table_normal: np.ndarray,
     rng: np.random.Generator,
     viewpoint: np.ndarray | None = None,
-    max_grasps: int | None = None,
-    max_angle: float = MAX_ANGLE,
-    min_width: float = MIN_WIDTH,
-    max_width: float = MAX_WIDTH,
-    clearance: float = CLEARANCE,
-    table_margin: float = TABLE_MARGIN,
-    tie_weight: float = TIE_WEIGHT,
+    settings: PlannerSettings | None = None,
+    hand: PandaHand | None = None,
     palm_gap: float = PALM_GAP,
     table_gap: float = TABLE_GAP,
-    hand: PandaHand | None = None,
 ) -> list[Grasp]:
     """Collision-free grasps of the gravity-aligned bounding box of the view, best first
     (module docstring).
@@ -281,29 +307,13 @@ def plan_obb_grasps(
     ``points`` (n, 3) the object's observed cloud (world frame, table removed);
     ``table_point`` (3,), ``table_normal`` (3,) (pointing up) the support plane. ``rng`` and
     ``viewpoint`` are unused (the box and its grasps are deterministic; accepted for the
-    planners' common signature). Fingers open to width + ``clearance``; ``table_margin``,
-    ``tie_weight``, ``max_angle`` as in :func:`dsq.grasp.selection.plan_grasps`. At most
-    ``max_grasps`` are returned; empty list when no box face pair fits the hand.
+    planners' common signature). ``settings`` (default
+    :class:`~dsq.grasp.planner.PlannerSettings`) as in :func:`dsq.grasp.selection.plan_grasps`,
+    except ``samples`` and ``rotations``, which a box has no use for (it has at most 32
+    candidates, so the default ``max_checked`` sends all that clear the table to the exact
+    test). ``palm_gap``, ``table_gap``: where the origin is placed (:func:`box_grasps`).
+    Empty list when no box face pair fits the hand.
     """
-    del rng, viewpoint
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(points)):
-        raise ValueError("plan_obb_grasps: the cloud has non-finite points")
-    normal = unit(table_normal)
-    box = fit_support_box(points, table_point, normal)
-    if box is None:
-        return []
-    hand = hand or load_panda_hand()
-    candidates = box_grasps(box, hand, min_width, max_width, palm_gap, table_gap)
-    if len(candidates) == 0:
-        return []
-    openings = grasp_openings(candidates.widths, hand, clearance)
-    scores = grasp_scores(candidates.poses, candidates.quality, normal, tie_weight, max_angle)
-    order = rank(scores)
-    order = order[~table_collisions(hand, candidates.poses[order], openings[order], table_point, normal,
-                                    table_margin)]
-    if order.size:
-        order = order[~ConvexCollider(box.polytope(), hand).collisions(candidates.poses[order], openings[order])]
-    if max_grasps is not None:
-        order = order[:max_grasps]
-    return grasps_from(candidates, openings, scores, order)
+    del viewpoint
+    geometry = BoxGeometry(points, table_point, table_normal, palm_gap, table_gap)
+    return plan(geometry, table_point, table_normal, rng, settings, hand)

@@ -7,7 +7,7 @@ within ``max_angle`` of anti-parallel, keep the widths the Panda can grasp (the 
 limits, :mod:`dsq.grasp.antipodal`), spin 12 gripper poses about each closing line
 (:func:`dsq.grasp.antipodal.pair_grasps`), drop the poses where the hand or its open
 fingers reach the table or contain an observed point, and rank them with the DSQ planner's
-score (:func:`dsq.grasp.selection.grasp_scores`: top-down first, ties by quality).
+score (:func:`dsq.grasp.planner.grasp_scores`: top-down first, ties by quality).
 
 Honest by construction: a pair needs *both* contacts observed. From a single view the far
 side of an object is usually unseen, so there are few pairs or none: a box seen from one side
@@ -29,16 +29,9 @@ import math
 import numpy as np
 import open3d as o3d
 
-from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, ROTATIONS, AntipodalPairs, pair_grasps
-from dsq.grasp.hand import (
-    CLEARANCE,
-    TABLE_MARGIN,
-    PandaHand,
-    grasp_openings,
-    load_panda_hand,
-    table_collisions,
-)
-from dsq.grasp.selection import TIE_WEIGHT, Grasp, first_passing, grasp_scores, grasps_from, rank, unit
+from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps
+from dsq.grasp.hand import PandaHand
+from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
 
 #: Neighbourhood of the normal estimate: radius (m) and at most this many neighbours.
 NORMAL_RADIUS = 0.01
@@ -190,69 +183,81 @@ def points_in_hand(
     return hit
 
 
+class RawGeometry(PlannerGeometry):
+    """The observed points themselves as a planner geometry: normals estimated on the cloud
+    (:func:`estimate_normals`), pairs between observed points (:func:`observed_pairs`) and,
+    as the first pass's test, observed points deeper than ``point_tolerance`` inside a link
+    (:func:`points_in_hand`: exact for point samples, so there is no later exact test).
+
+    ``points`` (n, 3) the observed cloud (finite); ``viewpoint`` (3,) the camera position
+    the normals are turned to (None: away from the centroid); ``normal_radius`` (m),
+    ``normal_neighbours``: the normal estimate's neighbourhood.
+    """
+
+    def __init__(
+        self,
+        points: np.ndarray,
+        viewpoint: np.ndarray | None = None,
+        normal_radius: float = NORMAL_RADIUS,
+        normal_neighbours: int = NORMAL_NEIGHBOURS,
+        point_tolerance: float = POINT_TOLERANCE,
+    ) -> None:
+        self.points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+        if not np.all(np.isfinite(self.points)):
+            raise ValueError("plan_raw_grasps: the cloud has non-finite points")
+        self.viewpoint = viewpoint
+        self.normal_radius, self.normal_neighbours = normal_radius, normal_neighbours
+        self.point_tolerance = point_tolerance
+
+    def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: PandaHand) -> Proposal:
+        """``settings.samples`` observed points (all when fewer), drawn from ``rng`` without
+        replacement, each with its best observed partner and ``rotations`` poses; the whole
+        cloud feeds the point test. Nothing for fewer than 3 points."""
+        if len(self.points) < 3:
+            return Proposal.empty()
+        normals = estimate_normals(self.points, self.viewpoint, self.normal_radius, self.normal_neighbours)
+        chosen = rng.choice(len(self.points), size=min(settings.samples, len(self.points)), replace=False)
+        pairs = observed_pairs(
+            self.points, normals, chosen, settings.max_angle, settings.min_width, settings.max_width
+        )
+        return Proposal(pair_grasps(pairs, settings.rotations), self.points)
+
+    def cheap_collisions(
+        self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray
+    ) -> np.ndarray:
+        """(c,) bool: an observed point of ``points`` (n, 3) more than ``point_tolerance``
+        inside the palm or a finger (:func:`points_in_hand`)."""
+        return points_in_hand(hand, poses, openings, points, self.point_tolerance)
+
+
 def plan_raw_grasps(
     points: np.ndarray,
     table_point: np.ndarray,
     table_normal: np.ndarray,
     rng: np.random.Generator,
     viewpoint: np.ndarray | None = None,
-    samples: int = 300,
-    rotations: int = ROTATIONS,
-    max_checked: int = 200,
-    max_grasps: int | None = None,
-    max_angle: float = MAX_ANGLE,
-    min_width: float = MIN_WIDTH,
-    max_width: float = MAX_WIDTH,
-    clearance: float = CLEARANCE,
-    table_margin: float = TABLE_MARGIN,
-    tie_weight: float = TIE_WEIGHT,
+    settings: PlannerSettings | None = None,
+    hand: PandaHand | None = None,
     normal_radius: float = NORMAL_RADIUS,
     normal_neighbours: int = NORMAL_NEIGHBOURS,
     point_tolerance: float = POINT_TOLERANCE,
-    hand: PandaHand | None = None,
 ) -> list[Grasp]:
     """Collision-free antipodal grasps on the observed object points, best first.
 
     ``points`` (n, 3): the object's observed cloud (table removed, e.g. by
     :func:`dsq.sim.perception.segment_object`); ``table_point`` (3,) and ``table_normal``
     (3,) (pointing up) the support plane; ``viewpoint`` (3,) the camera position, to orient
-    the normals (:func:`estimate_normals`; without it they point away from the centroid).
-    ``samples`` observed points, drawn from ``rng`` without replacement, each get their best
-    observed partner (:func:`observed_pairs`) and ``rotations`` poses about the closing line
+    the normals (:func:`estimate_normals`, within ``normal_radius`` m and at most
+    ``normal_neighbours`` neighbours; without it they point away from the centroid).
+    ``settings`` (default :class:`~dsq.grasp.planner.PlannerSettings`): ``samples``
+    observed points, drawn from ``rng`` without replacement, each get their best observed
+    partner (:func:`observed_pairs`) and ``rotations`` poses about the closing line
     (DESIGN.md §6 frame, origin at the contacts' midpoint). Walking the candidates by score
-    (:func:`dsq.grasp.selection.grasp_scores`), those whose hand reaches the table
+    (:func:`dsq.grasp.planner.grasp_scores`), those whose hand reaches the table
     (:func:`dsq.grasp.hand.table_collisions`, fingers open to width + ``clearance``) or
     contains an observed point deeper than ``point_tolerance`` (:func:`points_in_hand`) are
     dropped, until ``max_checked`` pass; at most ``max_grasps`` are returned. An empty list
     means no grasp was found (e.g. no antipodal pair is observed).
     """
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    if not np.all(np.isfinite(points)):
-        raise ValueError("plan_raw_grasps: the cloud has non-finite points")
-    if samples < 1 or max_checked < 1:
-        raise ValueError(
-            f"plan_raw_grasps needs samples >= 1 and max_checked >= 1, got {samples}, {max_checked}"
-        )
-    normal = unit(table_normal)
-    if len(points) < 3:
-        return []
-    hand = hand or load_panda_hand()
-    normals = estimate_normals(points, viewpoint, normal_radius, normal_neighbours)
-    chosen = rng.choice(len(points), size=min(samples, len(points)), replace=False)
-    pairs = observed_pairs(points, normals, chosen, max_angle, min_width, max_width)
-    candidates = pair_grasps(pairs, rotations)
-    if len(candidates) == 0:
-        return []
-    openings = grasp_openings(candidates.widths, hand, clearance)
-    scores = grasp_scores(candidates.poses, candidates.quality, normal, tie_weight, max_angle)
-
-    def passes(chunk: np.ndarray) -> np.ndarray:
-        poses, widths = candidates.poses[chunk], openings[chunk]
-        ok = ~table_collisions(hand, poses, widths, table_point, normal, table_margin)
-        ok[ok] = ~points_in_hand(hand, poses[ok], widths[ok], points, point_tolerance)
-        return ok
-
-    order = first_passing(rank(scores), passes, max_checked)
-    if max_grasps is not None:
-        order = order[:max_grasps]
-    return grasps_from(candidates, openings, scores, order)
+    geometry = RawGeometry(points, viewpoint, normal_radius, normal_neighbours, point_tolerance)
+    return plan(geometry, table_point, table_normal, rng, settings, hand)

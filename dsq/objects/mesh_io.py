@@ -20,9 +20,6 @@ class LabelledMesh:
     faces: np.ndarray
     face_part: np.ndarray
 
-    def to_trimesh(self) -> trimesh.Trimesh:
-        return trimesh.Trimesh(self.vertices, self.faces, process=False)
-
 
 def save_labelled_mesh(path: str | Path, mesh: LabelledMesh) -> None:
     """Write ``mesh`` atomically as binary PLY (float32 vertices, uint8 ``part`` per face)."""

@@ -24,7 +24,7 @@ import numpy as np
 
 from dsq import params_schema
 from dsq.atomic import atomic_dir, atomic_file, check_output_dir
-from dsq.config import Field, ParamError, lookup, validate
+from dsq.config import Field, ParamError, validate
 from dsq.errors import DsqError
 from dsq.objects.assembly import AssemblyError, SynthObject, assemble
 from dsq.objects.composites import COMPOSITE_BUILDERS, BuildError
@@ -32,6 +32,7 @@ from dsq.objects.mesh_io import save_labelled_mesh
 from dsq.objects.primitives import FAMILIES, PlacedPart, sample_primitive
 from dsq.objects.splits import SPLIT_NAMES, assign_splits
 from dsq.objects.table import SCHEMA, write_object_table
+from dsq.params_schema import build_settings, from_key
 from dsq.seeding import rng_for
 from dsq.shape.primitive import primitives_to_json
 
@@ -47,15 +48,40 @@ class SynthError(DsqError):
 
 
 @dataclass(frozen=True)
-class SynthConfig:
-    """The validated ``synth`` params."""
+class SplitFractions:
+    """``synth.splits``: the fraction of each class's objects in each split (they sum to 1)."""
 
-    seed: int
+    train: float
+    val: float
+    test: float
+
+    def as_dict(self) -> dict[str, float]:
+        """Split name → fraction, in the order of :data:`~dsq.objects.splits.SPLIT_NAMES`."""
+        return {s: float(getattr(self, s)) for s in SPLIT_NAMES}
+
+
+@dataclass(frozen=True)
+class SynthConfig:
+    """The validated ``synth`` params and the top-level seed."""
+
+    seed: int = from_key(params_schema.SEED.key)
     classes: tuple[str, ...]
     objects_per_class: int
-    splits: dict[str, float]
+    splits: SplitFractions
     max_regenerations: int
     circle_segments: int
+
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any]) -> SynthConfig:
+        """Validate the stage's fields (:data:`FIELDS`) and that the split fractions sum to 1,
+        and build the settings; :class:`ParamError` (one line, naming the key) if not."""
+        params = dict(params)
+        validate(params, FIELDS)
+        config = build_settings(cls, params, "synth")
+        total = sum(config.splits.as_dict().values())
+        if abs(total - 1.0) > 1e-6:
+            raise ParamError(f"params: 'synth.splits' fractions must sum to 1, got {total:g}")
+        return config
 
 
 @dataclass
@@ -80,28 +106,9 @@ class Summary:
 
 
 def check_params(params: Mapping[str, Any]) -> SynthConfig:
-    """Validate the stage's params; :class:`ParamError` (one line, naming the key) if not."""
-    synth = params.get("synth") if isinstance(params, Mapping) else None
-    if not isinstance(synth, Mapping):
-        raise ParamError("params: 'synth' must be a mapping of the stage's settings")
-    splits = synth.get("splits")
-    if not isinstance(splits, Mapping):
-        raise ParamError("params: 'synth.splits' must be a mapping {train, val, test} of fractions")
-    unknown = sorted(set(map(str, splits)) - set(SPLIT_NAMES))
-    if unknown:
-        raise ParamError(f"params: 'synth.splits' has unknown split {unknown}, allowed are {list(SPLIT_NAMES)}")
-    validate(dict(params), FIELDS)
-    total = sum(float(splits[s]) for s in SPLIT_NAMES)
-    if abs(total - 1.0) > 1e-6:
-        raise ParamError(f"params: 'synth.splits' fractions must sum to 1, got {total:g}")
-    return SynthConfig(
-        seed=int(lookup(dict(params), "seed")),
-        classes=tuple(synth["classes"]),
-        objects_per_class=int(synth["objects_per_class"]),
-        splits={s: float(splits[s]) for s in SPLIT_NAMES},
-        max_regenerations=int(synth["max_regenerations"]),
-        circle_segments=int(synth["circle_segments"]),
-    )
+    """Validate the stage's params; :class:`ParamError` (one line, naming the key) if not
+    (:meth:`SynthConfig.from_params`)."""
+    return SynthConfig.from_params(params)
 
 
 def object_id(cls: str, index: int) -> str:
@@ -157,7 +164,7 @@ def run_synth_stage(params: Mapping[str, Any], out_dir: str | Path) -> Summary:
     dsq may not replace, and :class:`SynthError` when an object cannot be generated.
     """
     start = time.perf_counter()
-    config = check_params(params)
+    config = SynthConfig.from_params(params)
     out_dir = Path(out_dir)
     check_output_dir(out_dir, "synth")  # a user's folder is refused before any work
     mesh_prefix = _display_path(out_dir / "meshes")
@@ -167,7 +174,8 @@ def run_synth_stage(params: Mapping[str, Any], out_dir: str | Path) -> Summary:
     with atomic_dir(out_dir, "synth") as tmp:
         (tmp / "meshes").mkdir()
         for cls in config.classes:
-            splits = assign_splits(config.objects_per_class, config.splits, rng_for(config.seed, "synth", "split", cls))
+            splits = assign_splits(config.objects_per_class, config.splits.as_dict(),
+                                   rng_for(config.seed, "synth", "split", cls))
             counts[cls] = {s: splits.count(s) for s in SPLIT_NAMES}
             regenerations[cls] = 0
             for index in range(config.objects_per_class):
@@ -203,6 +211,7 @@ def run_synth_stage(params: Mapping[str, Any], out_dir: str | Path) -> Summary:
 __all__ = [
     "CLASSES",
     "FIELDS",
+    "SplitFractions",
     "Summary",
     "SynthConfig",
     "SynthError",

@@ -10,7 +10,6 @@ centre.
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
 
 import numpy as np
 
@@ -32,24 +31,6 @@ class Intrinsics:
     fy: float
     cx: float
     cy: float
-
-    @classmethod
-    def from_params(cls, camera: dict[str, Any]) -> "Intrinsics":
-        """Build from the ``render.camera`` mapping {width, height, fx, fy, cx, cy}."""
-        return cls(
-            int(camera["width"]),
-            int(camera["height"]),
-            float(camera["fx"]),
-            float(camera["fy"]),
-            float(camera["cx"]),
-            float(camera["cy"]),
-        )
-
-    @classmethod
-    def from_array(cls, values: np.ndarray) -> "Intrinsics":
-        """Inverse of :meth:`as_array`: ``values`` (6,) = fx, fy, cx, cy, width, height."""
-        fx, fy, cx, cy, width, height = (float(v) for v in values)
-        return cls(int(round(width)), int(round(height)), fx, fy, cx, cy)
 
     def as_array(self) -> np.ndarray:
         """(6,) float64: fx, fy, cx, cy, width, height (the order stored in the view files)."""

@@ -47,6 +47,7 @@ import socket
 import sys
 import time
 from dataclasses import dataclass, field
+from pathlib import Path
 from typing import Any, Callable, Iterator, Sequence
 
 import torch
@@ -55,7 +56,9 @@ from torch import nn
 from torch.nn.modules.batchnorm import _BatchNorm
 
 from dsq.nets.device import DeviceError, select_device
+from dsq.seeding import rng_for
 from dsq.train.datasets import TrainingInputError
+from dsq.train.settings import LauncherSettings
 
 #: How long a rank waits in a collective for the others (rank 0 validates alone each epoch).
 TIMEOUT = datetime.timedelta(minutes=60)
@@ -403,29 +406,32 @@ def torchrun_command(module: str, argv: Sequence[str], nproc_per_node: int) -> l
             "--nproc_per_node", str(nproc_per_node), "-m", module, *argv]
 
 
-def launcher(params: dict[str, Any], stage: str) -> dict[str, Any]:
-    """``<stage>.launcher`` with its defaults (``{kind: single, nproc_per_node: 1}``) filled in,
-    checked (:class:`~dsq.config.ParamError`, one line)."""
-    from dsq.config import validate
-    from dsq.params_schema import LAUNCHER, LAUNCHER_DEFAULT
-
-    given = params.get(stage, {}).get("launcher", {}) if isinstance(params.get(stage), dict) else {}
-    settings = {**LAUNCHER_DEFAULT, **given} if isinstance(given, dict) else given
-    validate({stage: {"launcher": settings}}, LAUNCHER[stage])
-    return settings
-
-
-def relaunch(params: dict[str, Any], stage: str, module: str, argv: Sequence[str]) -> None:
-    """Replace this process by torchrun running ``python -m <module> <argv>`` when
-    ``<stage>.launcher.kind`` is ``torchrun`` and this process was not started by torchrun;
-    otherwise return. (How ``dvc repro`` trains in several processes.)"""
-    settings = launcher(params, stage)
-    if settings["kind"] == "single" or launched():
+def relaunch(launcher: LauncherSettings, stage: str, module: str, argv: Sequence[str]) -> None:
+    """Replace this process by torchrun running ``python -m <module> <argv>`` when the stage's
+    ``launcher`` (``<stage>.launcher``, from the stage's settings:
+    :mod:`dsq.train.settings`) is of kind ``torchrun`` and this process was not started by
+    torchrun; otherwise return. (How ``dvc repro`` trains in several processes.)"""
+    if launcher.kind == "single" or launched():
         return
-    command = torchrun_command(module, argv, settings["nproc_per_node"])
+    command = torchrun_command(module, argv, launcher.nproc_per_node)
     print(f"{stage}: running {' '.join(command[2:])}", file=sys.stderr, flush=True)
     sys.stdout.flush()
     os.execv(sys.executable, command)
+
+
+def enter_stage(launcher: LauncherSettings, stage: str, command: Sequence[str] | None,
+                folders: Sequence[Path]) -> None:
+    """How a training stage's driver starts: re-executed under torchrun when ``launcher`` asks
+    for it and ``command`` (``[module, *argv]``, the command line that started it; None: no
+    relaunch, as in tests) is given (:func:`relaunch`); then, on rank 0 alone (the one that
+    writes), each of ``folders`` opened as a results folder (a user's folder is refused)."""
+    from dsq.atomic import open_results_dir
+
+    if command is not None:
+        relaunch(launcher, stage, command[0], list(command[1:]))
+    if env_rank() == 0:
+        for folder in folders:
+            open_results_dir(folder)
 
 
 def free_port() -> int:
@@ -468,7 +474,7 @@ def _timing_worker(rank: int, world_size: int, port: int, steps: int, warmup: in
         net = build_sdsfn(settings, True)
         model = rt.prepare(net)
         optimiser = torch.optim.AdamW(net.parameters(), lr=1e-3)
-        rng = np.random.default_rng(0)
+        rng = rng_for(0, "step-benchmark")
         b, n = settings["batch_size"], settings["points"]
         points = torch.from_numpy(rng.normal(0, 0.03, (b, n, 3)).astype(np.float32))
         surface = torch.from_numpy(rng.normal(0, 0.03, (b, 2 * n, 3)).astype(np.float32))
@@ -530,7 +536,6 @@ __all__ = [
     "env_rank",
     "free_port",
     "launched",
-    "launcher",
     "measure_steps_per_second",
     "relaunch",
     "set_env",

@@ -19,7 +19,7 @@ Runs in one process, or data-parallel under torchrun (:mod:`dsq.train.distribute
 from __future__ import annotations
 
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -27,8 +27,8 @@ import torch
 from dsq import params_schema
 from dsq.atomic import write_json
 from dsq.cloud.frames import invert_transform
-from dsq.config import Field, validate
-from dsq.eval.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
+from dsq.config import Field
+from dsq.metrics.iou import iou_dsq_pairs_torch, iou_dsqs_mesh
 from dsq.nets.fit_loss import fit_loss, surface_radial_distance
 from dsq.nets.model_file import save_model
 from dsq.nets.sdsfn import SDSFN, build_sdsfn
@@ -46,18 +46,20 @@ from dsq.train.datasets import (
     fingerprint,
     load_fit,
 )
-from dsq.train.distributed import Runtime, distributed_runtime, launcher
+from dsq.train.distributed import Runtime, distributed_runtime, enter_stage
 from dsq.train.loop import LoopConfig, run_epochs, write_curves
 from dsq.train.runtime import configure_threads, seed_everything
+from dsq.train.settings import TrainFitSettings
 
 BENT = ("truncated_torus",)
 
 FIELDS: list[Field] = params_schema.TRAIN_FIT
 
 
-def members(cfg: dict[str, Any]) -> dict[str, dict[str, Any]]:
-    """The networks to train: name → {bending, labels (None = all)}."""
-    if cfg["networks"] == "one":
+def members(networks: str) -> dict[str, dict[str, Any]]:
+    """The networks to train for ``train_fit.networks`` (``one`` or ``two``): name →
+    {bending, labels (None = all)}."""
+    if networks == "one":
         return {"all": {"bending": True, "labels": None}}
     straight = [f for f in FAMILIES if f not in BENT]
     return {"straight": {"bending": False, "labels": straight}, "bent": {"bending": True, "labels": list(BENT)}}
@@ -93,9 +95,11 @@ def predict(nets: dict[str, SDSFN], points: torch.Tensor, batch_size: int, devic
     return torch.cat(best_params), torch.cat(best_pose), np.concatenate(chosen)
 
 
-def mesh_ious(data: FitData, params: torch.Tensor, pose: torch.Tensor, objects: dict[str, str], root: Path) -> np.ndarray:
-    """Voxel IoU (64³) of each predicted DSQ, mapped to the mesh frame, against its object's
-    mesh; NaN for samples whose object is not a single primitive."""
+def mesh_ious(data: FitData, shape_params: torch.Tensor, pose: torch.Tensor, objects: dict[str, tuple[str, str]],
+              root: Path) -> np.ndarray:
+    """Voxel IoU (64³) of each predicted DSQ (``shape_params`` (S, 8), ``pose`` (S, 4, 4)),
+    mapped to the mesh frame, against its object's mesh; NaN for samples whose object is not a
+    single primitive."""
     out = np.full(len(data), np.nan)
     meshes: dict[str, LabelledMesh] = {}  # every view of an object shares its mesh
     for i in range(len(data)):
@@ -106,7 +110,7 @@ def mesh_ious(data: FitData, params: torch.Tensor, pose: torch.Tensor, objects: 
             meshes[path] = load_labelled_mesh(root / path)
         mesh = meshes[path]
         to_mesh = invert_transform(data.canonical_from_mesh[i])
-        dsq = DSQ(params[i].double().numpy(), to_mesh @ pose[i].double().numpy())
+        dsq = DSQ(shape_params[i].double().numpy(), to_mesh @ pose[i].double().numpy())
         out[i] = iou_dsqs_mesh([dsq], (mesh.vertices, mesh.faces), 64)
     return out
 
@@ -115,47 +119,47 @@ def _objects_table(objects_dir: Path) -> dict[str, tuple[str, str]]:
     return {r["object_id"]: (r["class"], r["mesh"]) for r in read_object_table(objects_dir, ("object_id", "class", "mesh"))}
 
 
-def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int, train: FitData, val: FitData,
+def train_member(name: str, spec: dict[str, Any], settings: TrainFitSettings, train: FitData, val: FitData,
                  device: torch.device, checkpoint: Path | None, progress: bool, runtime: Runtime | None = None,
                  ) -> tuple[SDSFN, list[dict]]:
     """Train one member on its labels; returns the best-validation network and its curve
     (on ranks other than 0 of a parallel ``runtime``: the last weights and no curve)."""
+    s = settings
     runtime = runtime or Runtime(device=device)
     if spec["labels"] is not None:
         train = train.subset(np.isin(train.primitive, spec["labels"]))
         val = val.subset(np.isin(val.primitive, spec["labels"]))
     if len(train) < 2 or len(val) < 1:
         raise TrainingInputError(f"train_fit: member '{name}' has {len(train)} training / {len(val)} validation samples")
-    runtime.check_batches("train_fit", cfg["batch_size"],
-                          epoch_sizes(len(train), cfg["batch_size"], cfg["balance"], cfg["samples_per_epoch"]))
-    net = build_sdsfn(cfg, spec["bending"]).to(device)
+    runtime.check_batches("train_fit", s.batch_size, epoch_sizes(len(train), s.batch_size, s.balance, s.samples_per_epoch))
+    net = build_sdsfn(s.section(), spec["bending"]).to(device)
     model = runtime.prepare(net)
-    optimiser = torch.optim.AdamW(net.parameters(), lr=cfg["lr"], weight_decay=cfg["weight_decay"])
-    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=cfg["epochs"])
-    weights = balanced_weights(train.primitive) if cfg["balance"] else None
+    optimiser = torch.optim.AdamW(net.parameters(), lr=s.lr, weight_decay=s.weight_decay)
+    scheduler = torch.optim.lr_scheduler.CosineAnnealingLR(optimiser, T_max=s.epochs)
+    weights = balanced_weights(train.primitive) if s.balance else None
 
     def batches(epoch: int) -> list[tuple[torch.Tensor, ...]]:
-        rng = rng_for(seed, "train_fit", name, epoch)
-        return [scale_augment(train, idx, rng, cfg["augment_scale"])
-                for idx in epoch_batches(len(train), cfg["batch_size"], rng, weights, cfg["samples_per_epoch"])]
+        rng = rng_for(s.seed, "train_fit", name, epoch)
+        return [scale_augment(train, idx, rng, s.augment_scale)
+                for idx in epoch_batches(len(train), s.batch_size, rng, weights, s.samples_per_epoch)]
 
     def step(batch: tuple[torch.Tensor, ...]) -> float:
         pts, surface, z_true = (x.to(device) for x in runtime.local(batch))
         params, pose = model(pts)
-        loss, _ = fit_loss(params, pose, surface, z_true, cfg["z_weight"], cfg["relative_loss"])
+        loss, _ = fit_loss(params, pose, surface, z_true, s.z_weight, s.relative_loss)
         optimiser.zero_grad(set_to_none=True)
         runtime.backward(loss)
         optimiser.step()
         return runtime.loss_value(loss)
 
     def validation() -> dict[str, float]:
-        params, pose, _ = predict({name: net}, val.points, cfg["batch_size"], device)
-        loss, terms = fit_loss(params, pose, val.surface, val.pose[:, :3, 2], cfg["z_weight"], cfg["relative_loss"])
-        iou = iou_dsq_pairs_torch(params, pose, val.params, val.pose, cfg["val_iou_resolution"])
+        params, pose, _ = predict({name: net}, val.points, s.batch_size, device)
+        loss, terms = fit_loss(params, pose, val.surface, val.pose[:, :3, 2], s.z_weight, s.relative_loss)
+        iou = iou_dsq_pairs_torch(params, pose, val.params, val.pose, s.val_iou_resolution)
         return {"val_loss": float(loss), "val_radial_cm2": float(terms["radial_cm2"]), "val_iou": float(iou.mean())}
 
-    loop = LoopConfig(cfg["epochs"], "val_iou", True, checkpoint,
-                      identity={"params": cfg, "seed": seed, "member": name,
+    loop = LoopConfig(s.epochs, "val_iou", True, checkpoint,
+                      identity={"params": s.section(), "seed": s.seed, "member": name,
                                 "train": fingerprint(train.points, train.surface), "val": fingerprint(val.points, val.surface)},
                       progress=progress, name=f"train_fit[{name}]")
     result = run_epochs(net, optimiser, scheduler, batches, step, validation, loop, runtime)
@@ -165,39 +169,41 @@ def train_member(name: str, spec: dict[str, Any], cfg: dict[str, Any], seed: int
 
 
 def run_train_fit_stage(params: dict[str, Any], shards: Path, objects_dir: Path, model_path: Path, reports: Path,
-                        checkpoints: Path | None, progress: bool = True, root: Path = Path(".")) -> dict[str, Any]:
+                        checkpoints: Path | None, progress: bool = True, root: Path = Path("."),
+                        command: Sequence[str] | None = None) -> dict[str, Any]:
     """Train every member, evaluate on the test split, write the model, curves and metrics.
 
-    In a process started by torchrun (``WORLD_SIZE`` set) every rank trains its slice of each
+    ``command``: the stage's command line (``[module, *argv]``), re-executed under torchrun
+    when ``train_fit.launcher`` asks for it (:func:`dsq.train.distributed.enter_stage`). In a
+    process started by torchrun (``WORLD_SIZE`` set) every rank trains its slice of each
     global batch; rank 0 alone validates, tests and writes, and returns the metrics, the
     other ranks write nothing and return ``{}``."""
-    validate(params, FIELDS)
-    launcher(params, "train_fit")
-    cfg = {k: v for k, v in params["train_fit"].items() if k != "launcher"}  # how it runs is not what it trains
-    with distributed_runtime(cfg["device"]) as runtime:
-        return _train_fit(params, cfg, shards, objects_dir, model_path, reports, checkpoints, progress, root, runtime)
+    settings = TrainFitSettings.from_params(params)  # the whole stage checked before a relaunch
+    folders = [reports, model_path.parent] + ([] if checkpoints is None else [checkpoints])
+    enter_stage(settings.launcher, "train_fit", command, folders)
+    with distributed_runtime(settings.device) as runtime:
+        return _train_fit(settings, shards, objects_dir, model_path, reports, checkpoints, progress, root, runtime)
 
 
-def _train_fit(params: dict[str, Any], cfg: dict[str, Any], shards: Path, objects_dir: Path, model_path: Path,
-               reports: Path, checkpoints: Path | None, progress: bool, root: Path, runtime: Runtime) -> dict[str, Any]:
-    seed = params["seed"]
+def _train_fit(settings: TrainFitSettings, shards: Path, objects_dir: Path, model_path: Path, reports: Path,
+               checkpoints: Path | None, progress: bool, root: Path, runtime: Runtime) -> dict[str, Any]:
+    s = settings
     configure_threads(runtime.local_world_size)
-    seed_everything(seed)
+    seed_everything(s.seed)
     device = runtime.device
-    train, val, test = (load_fit(shards / "fit", s) for s in ("train", "val", "test"))
-    for spec in members(cfg).values():  # every member's batches, before the first one trains
+    train, val, test = (load_fit(shards / "fit", split) for split in ("train", "val", "test"))
+    for spec in members(s.networks).values():  # every member's batches, before the first one trains
         size = len(train) if spec["labels"] is None else int(np.isin(train.primitive, spec["labels"]).sum())
-        runtime.check_batches("train_fit", cfg["batch_size"],
-                              epoch_sizes(size, cfg["batch_size"], cfg["balance"], cfg["samples_per_epoch"]))
+        runtime.check_batches("train_fit", s.batch_size, epoch_sizes(size, s.batch_size, s.balance, s.samples_per_epoch))
     nets, history = {}, []
-    for name, spec in members(cfg).items():
+    for name, spec in members(s.networks).items():
         checkpoint = checkpoints / f"fit-{name}.pt" if checkpoints is not None else None
-        nets[name], curve = train_member(name, spec, cfg, seed, train, val, device, checkpoint, progress, runtime)
+        nets[name], curve = train_member(name, spec, s, train, val, device, checkpoint, progress, runtime)
         history += curve
     if not runtime.is_main:
         return {}
 
-    pred_params, pred_pose, chosen = predict(nets, test.points, cfg["batch_size"], device)
+    pred_params, pred_pose, chosen = predict(nets, test.points, s.batch_size, device)
     dsq_iou = iou_dsq_pairs_torch(pred_params, pred_pose, test.params, test.pose, 48).numpy()
     mesh_iou = mesh_ious(test, pred_params, pred_pose, _objects_table(objects_dir), root)
     per_family = {}
@@ -220,8 +226,8 @@ def _train_fit(params: dict[str, Any], cfg: dict[str, Any], shards: Path, object
         "train_seconds": sum(r["seconds"] for r in history),
         "device": device.type,  # "cuda", not "cuda:<rank>": the same at every world size
     }
-    config = {**cfg, "members": members(cfg), "input_points": params["shard"]["fit_points"],
-              "upsample_noise": params["shard"]["upsample_noise"]}
+    config = {**s.section(), "members": members(s.networks), "input_points": s.input_points,
+              "upsample_noise": s.upsample_noise}
     save_model(model_path, "fitting", config, {n: m.state_dict() for n, m in nets.items()}, metrics)
     write_curves(reports / "fit_curves.csv", history)
     write_json(metrics, reports / "fit_metrics.json")

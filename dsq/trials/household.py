@@ -6,8 +6,8 @@ duck, a teddy bear, a figurine, a Duplo brick, a Jenga block, a doughnut, a toy 
 shape-sorter blocks. Each is repaired into a watertight solid (:func:`repair_mesh`; the
 shipped file is only read), turned upright, scaled to a stated real-world size and given a
 stated mass; docs/household.md gives the sources. :func:`household_set` makes them
-:class:`~dsq.sim.trial_objects.TrialObject` s, collision pieces by
-:func:`~dsq.sim.trial_objects.convex_pieces`. Nothing is downloaded or cached on disk.
+:class:`~dsq.trials.trial_objects.TrialObject` s, collision pieces by
+:func:`~dsq.trials.trial_objects.convex_pieces`. Nothing is downloaded or cached on disk.
 
 Not :func:`dsq.eval.external.external_mesh`: it refuses a mesh that is not watertight as
 shipped (the mug's handle is open, the brick is 29 solids and loose triangles), where a trial
@@ -23,7 +23,7 @@ from typing import Literal, Sequence
 import numpy as np
 import trimesh
 
-from dsq.sim.trial_objects import TrialObject, TrialObjectError, convex_pieces
+from dsq.trials.trial_objects import TrialObject, TrialObjectError, convex_pieces
 
 __all__ = ["HOUSEHOLD_MESHES", "HouseholdMesh", "household_mesh", "household_set", "repair_mesh"]
 
@@ -69,7 +69,7 @@ class HouseholdMesh:
 
 
 #: The household set. Sizes: some horizontal width ≤ 7 cm in some axis-aligned resting pose
-#: (the trials' :data:`dsq.sim.trial.GRASPABLE_WIDTH`), longest side ≤ 30 cm.
+#: (the trials' :data:`dsq.trials.trial.GRASPABLE_WIDTH`), longest side ≤ 30 cm.
 HOUSEHOLD_MESHES: tuple[HouseholdMesh, ...] = (
     HouseholdMesh(
         "mug", "objects/mug.obj", "small coffee mug", "+z", 0.070, 0.25,

@@ -1,6 +1,7 @@
 """The grasp stage's part of REPORT.md: success per object and method with Wilson intervals,
-the thesis's real-robot counts beside them, McNemar's exact test of SDSFN against every other
-method, the failure stages and the planning times, one table per trial set.
+the thesis's real-robot counts beside them, McNemar's exact test of the headline method
+(:data:`dsq.methods.HEADLINE`) against every other method, the failure stages and the planning
+times, one table per trial set. Labels and the headline method come from the registry.
 
 Every sentence is computed from the numbers it states (:func:`comparison_sentence`).
 """
@@ -9,28 +10,31 @@ from __future__ import annotations
 
 from typing import Any, Sequence
 
-__all__ = ["LABELS", "comparison_sentence", "grasp_section"]
+from dsq.methods import HEADLINE, METHODS
 
-LABELS = {"sdsfn": "SDSFN (ours)", "gt": "ground truth", "optim": "optimisation", "obb": "bounding box",
-          "hull": "visible hull", "raw": "raw points (diagnostic)"}
+__all__ = ["comparison_sentence", "grasp_section"]
+
 #: Significance level of the paired comparisons.
 ALPHA = 0.05
+#: The trials' own method: the one every other is compared with.
+OURS = HEADLINE["trials"]
 
 
 def _label(method: str) -> str:
-    return LABELS.get(method, method)
+    return METHODS[method].label if method in METHODS else method
 
 
 def comparison_sentence(cmp: dict[str, Any], alpha: float = ALPHA) -> str:
-    """One sentence on SDSFN against ``cmp['other']`` that follows from the paired counts and
-    McNemar's ``p`` (a row of ``comparisons.csv``)."""
+    """One sentence on ``cmp['method']`` against ``cmp['other']`` that follows from the paired
+    counts and McNemar's ``p`` (a row of ``comparisons.csv``)."""
+    ours = _label(cmp.get("method", OURS))
     other, b, c, p = _label(cmp["other"]), int(cmp["only_method"]), int(cmp["only_other"]), float(cmp["p"])
-    counts = (f"of {int(cmp['pairs'])} shared placements, only SDSFN succeeded on {b} and only {other} on {c} "
+    counts = (f"of {int(cmp['pairs'])} shared placements, only {ours} succeeded on {b} and only {other} on {c} "
               f"(McNemar exact p = {p:.3g})")
     if p < alpha:
-        verdict = "SDSFN is better than" if b > c else "SDSFN is worse than"
+        verdict = f"{ours} is better than" if b > c else f"{ours} is worse than"
         return f"{verdict} {other}: {counts}."
-    return f"No significant difference between SDSFN and {other} at p < {alpha:g}: {counts}."
+    return f"No significant difference between {ours} and {other} at p < {alpha:g}: {counts}."
 
 
 def _cell(r: dict[str, Any] | None) -> str:
@@ -80,7 +84,8 @@ def _failure_table(failures: Sequence[dict[str, Any]]) -> str:
 
 
 def _comparison_table(comparisons: Sequence[dict[str, Any]]) -> str:
-    lines = ["| set | SDSFN vs | shared placements | only SDSFN | only the other | McNemar exact p |",
+    ours = _label(OURS)
+    lines = [f"| set | {ours} vs | shared placements | only {ours} | only the other | McNemar exact p |",
              "|---|---|---|---|---|---|"]
     for c in comparisons:
         lines.append(f"| {c['set']} | {_label(c['other'])} | {int(c['pairs'])} | {int(c['only_method'])} | "
@@ -119,15 +124,16 @@ force (70 N) and every friction coefficient have a source (docs/trials.md). A tr
 object at a random place and yaw on the table, lets it settle, takes one depth image, estimates
 the shape, plans a grasp, and picks the object into the bin, releasing it where the estimate
 says it hangs; success means it rests in the bin. All methods meet the same placements, so
-they are compared pairwise (McNemar's exact test). `bounding box` and `visible hull` plan on
-the observed points alone; `raw points` is a diagnostic (it needs both contacts observed).
+they are compared pairwise (McNemar's exact test). The trials' own method is
+**{_label(OURS)}** (`{OURS}`: {METHODS[OURS].summary}), the same estimator as the `{OURS}`
+column of Table 4.2. {", ".join(f"`{m}` ({METHODS[m].summary})" for m in methods if m != OURS)}.
 Successes / trials, with the Wilson 95 % interval. {grasp['trials']} trials in
 {grasp['seconds']:.0f} s.
 {real}
 
 {body}
 
-Paired comparisons of SDSFN with every other method:
+Paired comparisons of {_label(OURS)} with every other method:
 
 {_comparison_table(comparisons)}
 
@@ -139,12 +145,12 @@ Failure stages (where the unsuccessful trials stopped):
 
 Measured on {grasp['hardware']}, {grasp['workers']} worker process(es) running at once.
 
-![success per object](grasp/success.png)
+![success per object](figures/success.png)
 
-One trial at the moment of the grasp (the first successful SDSFN trial of the mug, the hammer
-or the padlock, else of any object):
+One trial at the moment of the grasp (the first successful {_label(OURS)} trial of the mug, the
+hammer or the padlock, else of any object):
 
-![one trial](grasp/trial.png)
+![one trial](figures/trial.png)
 
 Every trial is logged as MCAP under `reports/grasp/logs/` (observed cloud, estimated
 primitives, candidate and chosen grasps, joint states, object pose, events, outcome).

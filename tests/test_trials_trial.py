@@ -13,9 +13,10 @@ import trimesh
 from dsq.objects.primitives import Primitive, primitive_dsq
 from dsq.shape.surface import dsq_mesh
 from dsq.sim.collision import geometry_from_parts
-from dsq.sim.grasp_stage import summarise_trials, trial_jobs
-from dsq.sim.release import RELEASE_CLEARANCE
-from dsq.sim.trial import (
+from dsq.trial_log import TrialLogger, read_trial_log
+from dsq.trials.grasp_stage import summarise_trials, trial_jobs
+from dsq.trials.release import RELEASE_CLEARANCE
+from dsq.trials.trial import (
     GRASPABLE_WIDTH,
     TrialSettings,
     carry_height,
@@ -23,9 +24,17 @@ from dsq.sim.trial import (
     run_trial,
     trial_scene_config,
 )
-from dsq.sim.trial_log import TrialLogger, read_trial_log
-from dsq.sim.trial_objects import TrialObject, TrialObjectError
+from dsq.trials.trial_objects import TrialObject, TrialObjectError
+from dsq.workers import Backend
 from tests.conftest import ROOT, run_in
+
+
+def _settings(mass: float | None = None) -> TrialSettings:
+    """A trial's settings as the tiny profile gives them (the profile is their one home)."""
+    from dsq.config import load_params
+    from dsq.trials.grasp_stage import GraspSettings
+
+    return GraspSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")).trial(mass)
 
 
 def _box(sx: float, sy: float, sz: float):
@@ -34,7 +43,7 @@ def _box(sx: float, sy: float, sz: float):
 
 
 def test_placement_rests_on_the_table_in_a_graspable_pose() -> None:
-    settings = TrialSettings()
+    settings = _settings()
     _, mesh = _box(0.11, 0.09, 0.04)  # flat on its 4 cm side, nothing fits the hand from above
     for seed in range(10):
         pose = placement(np.random.default_rng(seed), settings, np.asarray(mesh.vertices))
@@ -57,7 +66,7 @@ def test_a_ground_truth_trial_on_a_box_succeeds_and_its_log_reads_back(tmp_path:
     meta = {"trial_id": "t", "object": "box", "class": "box", "set": "test", "method": "gt", "seed": 3}
     with TrialLogger(log_path, meta) as log:
         result = run_trial(geometry_from_parts([part]), np.asarray(mesh.vertices), [part], "gt",
-                           np.random.default_rng(3), TrialSettings(), _true_parts_perception, None, None, log)
+                           np.random.default_rng(3), _settings(), _true_parts_perception, None, log)
     assert result.success and result.failure_stage is None, result.failure_stage
     assert result.chosen is not None and 0.045 < result.chosen["width"] < 0.065
     back = read_trial_log(log_path)
@@ -70,7 +79,7 @@ def test_a_ground_truth_trial_on_a_box_succeeds_and_its_log_reads_back(tmp_path:
 
 
 def test_carry_height_clears_the_rim_with_what_hangs_below_the_hand() -> None:
-    settings, cfg = TrialSettings(), trial_scene_config()
+    settings, cfg = _settings(), trial_scene_config()
     # A low grasp: the usual carry height.
     assert carry_height(cfg.table_top + 0.03, cfg, settings) == pytest.approx(cfg.table_top + settings.carry_height)
     # A grasp 25 cm up a standing object: it hangs 25 cm below the hand, and clears the rim.
@@ -84,10 +93,10 @@ def test_a_tall_object_grasped_near_its_top_is_carried_over_the_rim(tmp_path: Pa
     vertices = np.asarray(mesh.vertices)
     log_path = tmp_path / "tall.mcap"
     meta = {"trial_id": "t", "object": "can", "class": "cylinder", "set": "test", "method": "gt", "seed": 1}
-    settings = TrialSettings()
+    settings = _settings()
     with TrialLogger(log_path, meta) as log:  # seed 1 stands it upright (checked below)
         result = run_trial(geometry_from_parts([part]), vertices, [part], "gt", np.random.default_rng(1), settings,
-                           _true_parts_perception, None, None, log)
+                           _true_parts_perception, None, log)
     assert abs(result.settled_pose[2, 2]) > 0.99, "the test needs the cylinder standing"
     assert result.success, result.failure_stage
     cfg = settings.scene
@@ -105,7 +114,7 @@ def test_jobs_share_placements_across_methods(tmp_path: Path) -> None:
     thesis = TrialObject("cube", "box", "thesis", [part], mesh, "box-0", np.array([0.05] * 3))
     user = TrialObject("thing", "user", "mine", [], trimesh.creation.box((0.05, 0.05, 0.05)), "thing.stl",
                        np.array([0.05] * 3))
-    jobs = trial_jobs([thesis, user], ["sdsfn", "gt", "raw"], 2, 0, tmp_path)
+    jobs = trial_jobs([thesis, user], ["dsqnet_vis", "gt", "raw"], 2, 0, tmp_path)
     assert len(jobs) == 2 * 3 + 2 * 2  # no ground truth for a user mesh
     seeds = {(j.obj.name, j.trial_id[-3:]): set() for j in jobs}
     for j in jobs:
@@ -119,7 +128,7 @@ def test_jobs_cycle_through_the_instances_of_an_object(tmp_path: Path) -> None:
     part, mesh = _box(0.05, 0.05, 0.05)
     instances = [TrialObject("cube", "box", "thesis", [part], mesh, f"cube-i{i}", np.array([0.05] * 3), mass=0.1)
                  for i in range(3)]
-    jobs = trial_jobs(instances, ["sdsfn", "obb"], 7, 0, tmp_path)
+    jobs = trial_jobs(instances, ["dsqnet_vis", "obb"], 7, 0, tmp_path)
     assert len(jobs) == 7 * 2
     by_trial: dict[str, set[str]] = {}
     for j in jobs:
@@ -128,20 +137,20 @@ def test_jobs_cycle_through_the_instances_of_an_object(tmp_path: Path) -> None:
 
 
 def test_trial_summary_counts_failure_stages_and_pairs_methods() -> None:
-    outcomes = {"sdsfn": [True, False, True, True], "obb": [False, False, True, False]}
+    outcomes = {"dsqnet_vis": [True, False, True, True], "obb": [False, False, True, False]}
     stages = {True: None, False: "no_grasp"}
     rows = [{"set": "thesis", "object": "cube", "seed": k, "method": m, "success": s, "failure_stage": stages[s],
              "plan_ms": 10.0, "wall_s": 1.0} for m, seq in outcomes.items() for k, s in enumerate(seq)]
-    rows[3]["failure_stage"] = None  # keep the counts honest below: sdsfn fails once, at no_grasp
-    per_object, failures, headline, comparisons = summarise_trials(rows, ["sdsfn", "obb"])
+    rows[3]["failure_stage"] = None  # keep the counts honest below: dsqnet_vis fails once, at no_grasp
+    per_object, failures, headline, comparisons = summarise_trials(rows, ["dsqnet_vis", "obb"])
     first = per_object[0]
     assert (first["set"], first["object"], first["method"], first["successes"], first["trials"]) == \
-        ("thesis", "cube", "sdsfn", 3, 4)
+        ("thesis", "cube", "dsqnet_vis", 3, 4)
     assert per_object[-1]["object"] == "all"
     assert failures[0]["no_grasp"] == 1 and failures[1]["no_grasp"] == 3 and failures[0]["unreachable"] == 0
-    assert headline["thesis"]["sdsfn"]["success_rate"] == 0.75 and not headline["thesis"]["obb"]["diagnostic"]
+    assert headline["thesis"]["dsqnet_vis"]["success_rate"] == 0.75 and not headline["thesis"]["obb"]["diagnostic"]
     (cmp,) = comparisons
-    # Placements 0 and 3: only sdsfn succeeded; none where only obb did.
+    # Placements 0 and 3: only dsqnet_vis succeeded; none where only obb did.
     assert (cmp["other"], cmp["pairs"], cmp["only_method"], cmp["only_other"]) == ("obb", 4, 2, 0)
     assert cmp["p"] == 0.5  # 2 · (1/2)² — McNemar's exact two-sided p
 
@@ -191,7 +200,7 @@ def test_grasp_command_plans_on_a_rendered_box(tiny_repo: Path, tmp_path: Path) 
 
 def test_a_folder_of_meshes_becomes_a_trial_set(tmp_path: Path) -> None:
     from dsq.sim.collision import geometry_from_mesh
-    from dsq.sim.trial_objects import load_mesh_set
+    from dsq.trials.trial_objects import load_mesh_set
 
     folder = tmp_path / "mine"
     folder.mkdir()
@@ -218,7 +227,7 @@ def test_the_release_is_planned_without_the_simulated_object_pose(monkeypatch: p
     release planning never does (its inputs are the robot's state, the grasp and the shape)."""
     import inspect
 
-    from dsq.sim import trial
+    from dsq.trials import trial
 
     callers: list[set[str]] = []
     real = trial.object_pose
@@ -230,7 +239,7 @@ def test_the_release_is_planned_without_the_simulated_object_pose(monkeypatch: p
     monkeypatch.setattr(trial, "object_pose", spy)
     part, mesh = _box(0.05, 0.06, 0.08)
     result = run_trial(geometry_from_parts([part]), np.asarray(mesh.vertices), [part], "gt",
-                       np.random.default_rng(3), TrialSettings(), _true_parts_perception, None, None)
+                       np.random.default_rng(3), _settings(), _true_parts_perception, None)
     assert result.success, result.failure_stage
     assert callers and any("_in_bin" in c for c in callers)  # the spy sees the outcome checks
     release = {"_release_configuration", "release_grip_pose", "known_shape"}
@@ -239,7 +248,7 @@ def test_the_release_is_planned_without_the_simulated_object_pose(monkeypatch: p
 
 
 def test_release_pose_centres_the_carried_shape_over_the_bin() -> None:
-    from dsq.sim.release import FINGERTIP_BELOW_GRIP, release_grip_pose
+    from dsq.trials.release import FINGERTIP_BELOW_GRIP, release_grip_pose
 
     # A 4 × 4 × 10 cm shape grasped 2 cm off its centre in x, 3 cm below its top.
     corners = np.array([[x, y, z] for x in (-0.02, 0.02) for y in (-0.02, 0.02) for z in (0.0, 0.10)])
@@ -258,15 +267,14 @@ def test_release_pose_centres_the_carried_shape_over_the_bin() -> None:
 
 def test_an_obb_trial_on_a_box_succeeds() -> None:
     from dsq.config import load_params
-    from dsq.grasp.obb import plan_obb_grasps
     from dsq.render.settings import RenderSettings
-    from dsq.sim.grasp_stage import _perceive
+    from dsq.trials.grasp_stage import _perceive
 
     part, mesh = _box(0.04, 0.06, 0.09)  # every resting pose leaves a width the hand can close on
-    settings = TrialSettings(scene=trial_scene_config(mass=0.2))
+    settings = _settings(mass=0.2)
     perceive = _perceive(RenderSettings.from_params(load_params(ROOT / "profiles" / "small.yaml")))
     result = run_trial(geometry_from_parts([part]), np.asarray(mesh.vertices), [part], "obb",
-                       np.random.default_rng(5), settings, perceive, None, plan_obb_grasps)
+                       np.random.default_rng(5), settings, perceive, None)
     assert result.observed_points > 100 and result.candidates > 0
     assert result.success, result.failure_stage
 
@@ -275,15 +283,45 @@ def test_a_shared_perception_gives_the_rows_of_separate_trials(tmp_path: Path) -
     """The methods of one placement perceive once (one worker task); their rows equal those
     of trials run one by one, each perceiving for itself."""
     from dsq.config import load_params
-    from dsq.sim import grasp_stage
+    from dsq.trials import grasp_stage
 
     params = load_params(ROOT / "profiles" / "tiny.yaml")
     params["grasp"]["workers"] = 1
     part, mesh = _box(0.04, 0.06, 0.09)
     box = TrialObject("box", "box", "thesis", [part], mesh, "box-i0", np.array([0.04, 0.06, 0.09]), mass=0.2)
     jobs = trial_jobs([box], ["gt", "obb", "hull"], 1, 7, tmp_path)
-    together = grasp_stage.run_jobs(jobs, params, tmp_path / "no-models")
-    apart = [grasp_stage._run_job(j, params) for j in jobs]
+    settings = grasp_stage.GraspSettings.from_params(params)
+    together = grasp_stage.run_jobs(jobs, settings, Backend(), tmp_path / "no-models")
+    apart = [grasp_stage._run_job(j, settings) for j in jobs]
     keys = ("trial_id", "success", "failure_stage", "candidates", "observed_points", "seed", "source")
     assert [{k: r[k] for k in keys} for r in together] == [{k: r[k] for k in keys} for r in apart]
     assert len({r["observed_points"] for r in together}) == 1 and together[0]["observed_points"] > 100
+
+
+@pytest.mark.parametrize("method", ["hull", "raw", "gt"])
+def test_grasp_samples_reaches_every_planner(method: str, monkeypatch: pytest.MonkeyPatch) -> None:
+    """``grasp.grasp_samples`` sets the samples of the point planners too (it used to reach
+    the DSQ planner only)."""
+    import dataclasses
+
+    from dsq.config import load_params
+    from dsq.render.settings import RenderSettings
+    from dsq.trials import trial
+    from dsq.trials.grasp_stage import _perceive
+
+    seen = []
+
+    def spy(*args, settings, **kwargs):
+        seen.append(settings.samples)
+        return []
+
+    if method == "gt":
+        monkeypatch.setattr(trial, "plan_grasps", spy)
+    else:
+        monkeypatch.setitem(trial.POINT_PLANNERS, method, spy)
+    part, mesh = _box(0.04, 0.06, 0.09)
+    settings = dataclasses.replace(_settings(mass=0.2), grasp_samples=77)
+    perceive = _perceive(RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
+    result = run_trial(geometry_from_parts([part]), np.asarray(mesh.vertices), [part], method,
+                       np.random.default_rng(5), settings, perceive, None)
+    assert seen == [77] and result.failure_stage == "no_grasp"

@@ -9,15 +9,14 @@ from typing import Any, Sequence
 import numpy as np
 
 from dsq.atomic import save_png
-
-LABELS = {"sdsfn": "SDSFN (ours)", "gt": "ground truth (upper bound)", "optim": "optimisation",
-          "obb": "bounding box", "hull": "visible hull", "raw": "raw points (diagnostic)"}
+from dsq.methods import HEADLINE, METHODS
+from dsq.seeding import rng_for
 
 
 def success_bars(rows: Sequence[dict[str, Any]], methods: Sequence[str], path: Path) -> None:
     """Grouped bars of the success rate of each method per object (and ``all``), with the
     Wilson 95 % interval as error bars, one panel per trial set; ``rows`` as from
-    :func:`dsq.sim.grasp_stage.summarise_trials`."""
+    :func:`dsq.trials.grasp_stage.summarise_trials`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -38,7 +37,7 @@ def success_bars(rows: Sequence[dict[str, Any]], methods: Sequence[str], path: P
             rates = np.array([by_key[(o, m)]["rate"] if (o, m) in by_key else np.nan for o in objects])
             low = np.array([by_key[(o, m)]["wilson_low"] if (o, m) in by_key else np.nan for o in objects])
             high = np.array([by_key[(o, m)]["wilson_high"] if (o, m) in by_key else np.nan for o in objects])
-            ax.bar(x - 0.4 + (j + 0.5) * width, rates, width, color=colours(j), label=LABELS.get(m, m),
+            ax.bar(x - 0.4 + (j + 0.5) * width, rates, width, color=colours(j), label=METHODS[m].label if m in METHODS else m,
                    yerr=np.clip(np.stack([rates - low, high - rates]), 0.0, None), capsize=1.5)  # rounding
         ax.set_xticks(x, [o.replace("_", "\n") for o in objects], fontsize=8)
         ax.set_ylim(0, 1.05)
@@ -49,7 +48,7 @@ def success_bars(rows: Sequence[dict[str, Any]], methods: Sequence[str], path: P
     save_png(fig, path)
 
 
-def pick_trial(rows: Sequence[dict[str, Any]], method: str = "sdsfn",
+def pick_trial(rows: Sequence[dict[str, Any]], method: str = HEADLINE["trials"],
                prefer: Sequence[str] = ("mug", "hammer", "padlock")) -> dict[str, Any] | None:
     """The trial row to draw: the first successful ``method`` trial of the first object in
     ``prefer`` that has one, else of any object; None when ``method`` never succeeded."""
@@ -64,7 +63,7 @@ def pick_trial(rows: Sequence[dict[str, Any]], method: str = "sdsfn",
 def trial_figure(log: Any, path: Path, title: str) -> None:
     """One trial at the moment of the grasp: the observed cloud (black), the estimated DSQs
     (blue) and the Panda hand at the chosen grasp, opened to its planned width (orange), from
-    two viewpoints. ``log`` is a :class:`dsq.sim.trial_log.TrialLog`."""
+    two viewpoints. ``log`` is a :class:`dsq.trial_log.TrialLog`."""
     import matplotlib
 
     matplotlib.use("Agg")
@@ -83,7 +82,7 @@ def trial_figure(log: Any, path: Path, title: str) -> None:
     hulls = [(v[0], ConvexHull(v[0]).simplices) for v in links]
     estimate = dsqs_mesh(log.primitives) if log.primitives else None
     cloud = np.asarray(log.cloud, dtype=np.float64)
-    shown = cloud[np.random.default_rng(0).permutation(len(cloud))[:2500]]
+    shown = cloud[rng_for(0).permutation(len(cloud))[:2500]]
     everything = np.concatenate([shown, *(v for v, _ in hulls)])
     centre = (everything.min(0) + everything.max(0)) / 2
     half = float((everything.max(0) - everything.min(0)).max()) / 2 * 1.05

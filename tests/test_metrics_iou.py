@@ -9,7 +9,7 @@ import pytest
 import torch
 import trimesh
 
-from dsq.eval.iou import (
+from dsq.metrics.iou import (
     conservative_bounds,
     dsq_bounds,
     dsq_occupancy,

@@ -36,9 +36,9 @@ Schema of every topic), ``encode`` (value checks and conversions), ``writer``
 (:class:`TrialLogger`) and ``reader`` (:func:`read_trial_log`, :class:`TrialLog`).
 """
 
-from dsq.sim.trial_log.encode import package_versions
-from dsq.sim.trial_log.reader import JointStates, ObjectPoses, TrialLog, read_trial_log
-from dsq.sim.trial_log.schema import (
+from dsq.trial_log.encode import package_versions
+from dsq.trial_log.reader import JointStates, ObjectPoses, TrialLog, read_trial_log
+from dsq.trial_log.schema import (
     ARM_JOINT_NAMES,
     FORMAT,
     LOG_EPOCH_NS,
@@ -51,7 +51,7 @@ from dsq.sim.trial_log.schema import (
     WORLD_FRAME,
     TrialLogError,
 )
-from dsq.sim.trial_log.writer import TrialLogger
+from dsq.trial_log.writer import TrialLogger
 
 __all__ = [
     "ARM_JOINT_NAMES",

@@ -4,7 +4,7 @@ Each Table 4.3 object is matched to one object of the YCB object and model set (
 "Benchmarking in manipulation research: the YCB object and model set and benchmarking
 protocols", IEEE Robotics & Automation Magazine 22(3), 2015) and :data:`REFERENCES` holds
 that object's outer dimensions and mass. The trial instances
-(:func:`dsq.sim.trial_objects.thesis_instances`) are drawn to these sizes (±10 %) and
+(:func:`dsq.trials.trial_objects.thesis_instances`) are drawn to these sizes (±10 %) and
 get these masses exactly.
 
 Where the numbers come from (each entry's ``source`` names its own):

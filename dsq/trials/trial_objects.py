@@ -3,7 +3,7 @@ trial time at their real (YCB) sizes and masses, and users' own meshes.
 
 :func:`thesis_instances` makes, for each Table 4.3 object, ``per_object`` distinct instances
 with the object's class generator (:func:`dsq.objects.synthesis.class_parts`): a target size
-is drawn within ±8 % of the real object's (:data:`dsq.sim.ycb.REFERENCES`), a generator draw
+is drawn within ±8 % of the real object's (:data:`dsq.trials.ycb.REFERENCES`), a generator draw
 is scaled per axis onto it and kept only when its sorted outer dimensions land within ±9 %
 (the reported bound is ±10 %) and no round part turns too oval. Scaling is exact for DSQs: a
 part whose pose rotation maps its canonical axes onto object axes scales by a diagonal
@@ -32,7 +32,7 @@ from dsq.objects.primitives import PlacedPart, dsq_params, primitive_manifold
 from dsq.objects.synthesis import class_parts
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
-from dsq.sim.ycb import REFERENCES
+from dsq.trials.ycb import REFERENCES
 
 #: Table 4.3 object → synthesized class (its generator makes the instances).
 THESIS_OBJECTS: dict[str, str] = {
@@ -256,7 +256,7 @@ def thesis_instance(name: str, index: int, seed: int, segments: int = INSTANCE_S
 def thesis_instances(names: Sequence[str] | None, seed: int, per_object: int = 3) -> list[TrialObject]:
     """``per_object`` distinct trial-time instances of each Table 4.3 object in ``names`` (all
     of :data:`THESIS_OBJECTS` when None), object by object: each instance's sorted extents
-    within ±:data:`SIZE_TOLERANCE` of :data:`dsq.sim.ycb.REFERENCES` and its ``mass`` the YCB
+    within ±:data:`SIZE_TOLERANCE` of :data:`dsq.trials.ycb.REFERENCES` and its ``mass`` the YCB
     mass. Same ``seed`` → same instances. :class:`TrialObjectError` (one line) for an unknown
     name or ``per_object`` < 1."""
     if int(per_object) < 1:

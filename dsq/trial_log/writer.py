@@ -15,7 +15,7 @@ from mcap.writer import LIBRARY_IDENTIFIER, CompressionType, Writer
 import dsq
 from dsq.atomic import atomic_file
 from dsq.shape.primitive import DSQ
-from dsq.sim.trial_log.encode import (
+from dsq.trial_log.encode import (
     _DELETE_ALL,
     _GREEN,
     _IDENTITY_POSE,
@@ -38,7 +38,7 @@ from dsq.sim.trial_log.encode import (
     _time_ns,
     package_versions,
 )
-from dsq.sim.trial_log.schema import (
+from dsq.trial_log.schema import (
     ARM_JOINT_NAMES,
     FORMAT,
     MESH_RESOLUTION,

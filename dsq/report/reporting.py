@@ -1,20 +1,31 @@
-"""Stage ``report``: ``reports/REPORT.md`` and ``reports/metrics.json`` from the artifacts the
-other stages wrote (nothing is recomputed here, so the report always matches the files)."""
+"""Stage ``report``: ``reports/REPORT.md``, ``reports/metrics.json`` and ``reports/figures/``
+from the files the other stages wrote (nothing is recomputed here, so the report always
+matches the files). It reads results files only, never the stages' code: method names,
+labels and tables come from the registry (:mod:`dsq.methods`)."""
 
 from __future__ import annotations
 
 import json
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
 from dsq import params_schema
-from dsq.atomic import atomic_file, claim_results_dir, open_results_dir, write_json
+from dsq.atomic import (
+    atomic_dir,
+    atomic_file,
+    check_output_dir,
+    claim_results_dir,
+    open_results_dir,
+    write_json,
+)
 from dsq.config import validate
 from dsq.errors import DsqError
-from dsq.eval.figures import LABELS, TITLES
-from dsq.eval.tables import TABLE_METHODS, read_csv
-from dsq.eval.thesis import load_thesis, thesis_mean, thesis_value
-from dsq.sim.grasp_report import grasp_section
+from dsq.methods import TABLE_TITLES, table_methods
+from dsq.methods import label as _label
+from dsq.report.grasp_report import grasp_section
+from dsq.report.thesis import load_thesis, thesis_mean, thesis_value
+from dsq.tables import read_csv, read_rows
 
 
 class ReportInputError(DsqError):
@@ -51,7 +62,7 @@ def _given(thesis: dict[str, Any], table: str, methods: tuple[str, ...]) -> tupl
 
 
 def _thesis_note(thesis: dict[str, Any], table: str, methods: tuple[str, ...]) -> str:
-    missing = [LABELS[m] for m in methods if m not in _given(thesis, table, methods)]
+    missing = [_label(m) for m in methods if m not in _given(thesis, table, methods)]
     if not missing:
         return "Thesis values marked n/a are not given in `references/thesis.yaml`."
     return (f"The thesis's values for {', '.join(missing)} are not transcribed in `references/thesis.yaml` "
@@ -59,14 +70,14 @@ def _thesis_note(thesis: dict[str, Any], table: str, methods: tuple[str, ...]) -
 
 
 def _table(rows: list[dict[str, Any]], table: str, thesis: dict[str, Any], compare: tuple[str, ...]) -> str:
-    methods = TABLE_METHODS[table]
+    methods = table_methods(table)
     compare = _given(thesis, table, compare)
     head = ["class", "samples"]
     for m in methods:
-        head.append(f"{LABELS[m]} (ours)")
+        head.append(f"{_label(m)} (ours)")
         if m in compare:
-            head.append(f"{LABELS[m]} (thesis)")
-    head.append("fitting loss (cm²): " + " / ".join(LABELS[m] for m in methods))
+            head.append(f"{_label(m)} (thesis)")
+    head.append("fitting loss (cm²): " + " / ".join(_label(m) for m in methods))
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cls = r["class"]
@@ -85,8 +96,8 @@ def _timing(summaries: dict[str, list[dict[str, Any]]], hardware: str, workers: 
     lines = ["| method | table | median time per sample (ms) |", "|---|---|---|"]
     for table, rows in summaries.items():
         overall = rows[-1]
-        for m in TABLE_METHODS[table]:
-            lines.append(f"| {LABELS[m]} | {TITLES[table].split(' — ')[0]} | {overall[f'{m}_time_ms_median']:.1f} |")
+        for m in table_methods(table):
+            lines.append(f"| {_label(m)} | {TABLE_TITLES[table].split(' — ')[0]} | {overall[f'{m}_time_ms_median']:.1f} |")
     lines.append("")
     lines.append(f"Measured on {hardware}, {workers} worker process(es) with one torch thread each, all running "
                  "at once; the optimisation's time is its batch's time divided by the batch size.")
@@ -146,8 +157,8 @@ def _beside_thesis(ours: dict[str, float], thesis: dict[str, Any], table: str, p
         reference = thesis_mean(thesis, table, theirs)
         if reference is None or mine not in ours:
             continue
-        out.append(f"{LABELS[mine]} {ours[mine]:.3f} is {_compare(ours[mine], reference)} the thesis's "
-                   f"{LABELS[theirs]} {reference:.3f} ({ours[mine] - reference:+.3f})")
+        out.append(f"{_label(mine)} {ours[mine]:.3f} is {_compare(ours[mine], reference)} the thesis's "
+                   f"{_label(theirs)} {reference:.3f} ({ours[mine] - reference:+.3f})")
     return "; ".join(out) + "." if out else ""
 
 
@@ -160,7 +171,7 @@ def _difference_table(rows: list[dict[str, Any]], table: str, thesis: dict[str, 
         return ""
     head = ["class"]
     for mine, theirs in pairs:
-        head += [f"{LABELS[theirs]} (thesis)", f"{LABELS[mine]} (ours)", "Δ"]
+        head += [f"{_label(theirs)} (thesis)", f"{_label(mine)} (ours)", "Δ"]
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     for r in rows:
         cls = r["class"]
@@ -208,7 +219,7 @@ def _environment_section(ev: dict[str, Any], grasp: dict[str, Any]) -> str:
 def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
-    objects.csv, figures/}``) and the thesis's figures."""
+    objects.csv, external.csv}``, ``grasp/{metrics.json, *.csv}``) and the thesis's figures."""
     validate(params, params_schema.REPORT)
     thesis = load_thesis(thesis_path)
     seg = _json(reports / "train" / "seg_metrics.json")
@@ -221,11 +232,11 @@ def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tu
     refine_delta = p_iou["sdsfn_refined"] - p_iou["sdsfn"]
     vis = {"SDSFN": (p_iou["sdsfn_vis"], p_iou["sdsfn"]), "the optimisation": (p_iou["optim_vis"], p_iou["optim"]),
            "DSQNet": (o_iou["dsqnet_vis"], o_iou["dsqnet"])}
-    profile = params.get("profile", "?")
+    profile = params_schema.profile_of(params) or "?"
 
     text = f"""# dsq — evaluation report
 
-Profile **{profile}** (seed {params.get('seed', '?')}), generated by `dvc repro report` from the
+Profile **{profile}** (seed {params_schema.seed_of(params)}), generated by `dvc repro report` from the
 artifacts under `reports/`. Every number below is in a machine-readable file beside it:
 `reports/eval/predictions.parquet` holds each method's shapes for every test sample, so any
 IoU here can be recomputed. Hardware: {ev['hardware']}.
@@ -312,15 +323,15 @@ The whole `evaluate` stage took {ev['seconds']:.0f} s.
 
 Per-class IoU (bars: ours; hatched, where given: the thesis's, each labelled with ours − thesis for the same method):
 
-![IoU per class](eval/figures/iou_bars.png)
+![IoU per class](figures/iou_bars.png)
 
 Partial cloud, ground truth and each method's estimate (Table 4.1 samples):
 
-![gallery of single primitives](eval/figures/gallery_primitives.png)
+![gallery of single primitives](figures/gallery_primitives.png)
 
 The same for the twelve classes (Table 4.2 samples):
 
-![gallery of all classes](eval/figures/gallery_objects.png)
+![gallery of all classes](figures/gallery_objects.png)
 
 ## Training (test split of the shards)
 
@@ -342,11 +353,69 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
     return text, metrics
 
 
-def run_report_stage(params: dict[str, Any], reports: Path, thesis_path: Path) -> dict[str, Any]:
-    """Run stage ``report``: write ``reports/REPORT.md`` and ``reports/metrics.json``; returns the metrics."""
+@dataclass(frozen=True)
+class ReportSettings:
+    """The ``report`` section: samples per class in the evaluation's galleries."""
+
+    gallery_per_class: int
+
+    @classmethod
+    def from_params(cls, params: dict[str, Any]) -> "ReportSettings":
+        """Validate the stage's fields of ``params`` and build its settings."""
+        validate(params, params_schema.REPORT)
+        return params_schema.build_settings(cls, params, "report")
+
+
+def draw_figures(reports: Path, thesis_path: Path, objects_dir: Path, views_dir: Path, out: Path,
+                 settings: ReportSettings) -> list[str]:
+    """The figures of the report into ``out``, from the files under ``reports`` (those whose
+    stage did not run are left out); returns the names written."""
+    from dsq.report import eval_figures, grasp_figures
+    from dsq.trial_log import read_trial_log
+
+    written = []
+    ev = reports / "eval"
+    summaries = {t: _csv(ev / f"{t}.csv") for t in ("primitives", "objects")}
+    eval_figures.iou_bars(summaries, load_thesis(thesis_path), out / "iou_bars.png")
+    written.append("iou_bars.png")
+    rows = read_rows(_exists(ev / "predictions.parquet"))
+    for table in summaries:
+        samples = eval_figures.shown_samples(rows, table, settings.gallery_per_class, views_dir, objects_dir)
+        eval_figures.gallery(samples, rows, table, out / f"gallery_{table}.png")
+        written.append(f"gallery_{table}.png")
+    grasp = reports / "grasp"
+    if (grasp / "summary.csv").is_file():
+        per_object = _csv(grasp / "summary.csv")
+        methods = list(dict.fromkeys(r["method"] for r in per_object))
+        grasp_figures.success_bars(per_object, methods, out / "success.png")
+        written.append("success.png")
+        trials = read_rows(_exists(grasp / "trials.parquet"), ("trial_id", "object", "method", "success", "log"))
+        shown = grasp_figures.pick_trial(trials)
+        if shown is not None:
+            grasp_figures.trial_figure(read_trial_log(grasp / "logs" / Path(shown["log"]).name), out / "trial.png",
+                                       f"{shown['object']} ({shown['method']}), trial {shown['trial_id']}")
+            written.append("trial.png")
+    return written
+
+
+def _exists(path: Path) -> Path:
+    if not path.is_file():
+        raise ReportInputError(f"artifact not found: {path} (run `dvc repro` for the stage that writes it)")
+    return path
+
+
+def run_report_stage(params: dict[str, Any], reports: Path, thesis_path: Path, objects_dir: Path,
+                     views_dir: Path) -> dict[str, Any]:
+    """Run stage ``report``: write ``reports/REPORT.md``, ``reports/metrics.json`` and
+    ``reports/figures/`` (drawn from ``objects_dir``'s meshes and ``views_dir``'s views too);
+    returns the metrics."""
+    settings = ReportSettings.from_params(params)
     claim_results_dir(reports)  # a user's folder is refused before any work
+    check_output_dir(reports / "figures", "report")
     text, metrics = build_report(reports, thesis_path, params)
     open_results_dir(reports)
+    with atomic_dir(reports / "figures", "report") as tmp:
+        draw_figures(reports, thesis_path, objects_dir, views_dir, tmp, settings)
     with atomic_file(reports / "REPORT.md") as tmp:
         tmp.write_text(text)
     write_json(metrics, reports / "metrics.json")

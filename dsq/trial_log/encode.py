@@ -10,7 +10,7 @@ import numpy as np
 from scipy.spatial.transform import Rotation
 
 from dsq import environment
-from dsq.sim.trial_log.schema import _VERSIONED_PACKAGES, LOG_EPOCH_NS, TrialLogError
+from dsq.trial_log.schema import _VERSIONED_PACKAGES, LOG_EPOCH_NS, TrialLogError
 
 # --------------------------------------------------------------------------------------------
 # Value checks and conversions

@@ -8,13 +8,15 @@ Sequence, with the failure stage recorded where it stops:
    a small random spin and settled again, so that it rests in a stable pose.
 2. **Perceive.** A ray-cast depth image of the live scene from the camera, with the sensor
    noise of stage ``render``; table removal by RANSAC and outlier removal (open3d).
-3. **Estimate and plan.** ``sdsfn``: recognition (segmentation + SDSFN) → antipodal grasps on
-   the DSQs. ``optim``: the same segmentation, one gradient-descent DSQ per segment (the
-   evaluation's baseline) → the same planner. ``gt``: the planner on the true parts at the
-   settled pose (the upper bound). ``obb``: the gravity-aligned bounding box of the observed
-   points, grasped across its narrowest axis; ``hull``: the antipodal planner on the convex
-   hull of the observed points; ``raw`` (a diagnostic): antipodal pairs on the observed
-   points alone.
+3. **Estimate and plan.** ``dsqnet_vis``: recognition (segmentation + SDSFN + the
+   visibility-consistent refinement) → antipodal grasps on the DSQs. ``seg_optim``: the same
+   segmentation, one gradient-descent DSQ per segment → the same planner. ``gt``: the planner
+   on the true parts at the settled pose (the upper bound). ``obb``: the gravity-aligned
+   bounding box of the observed points, grasped across its narrowest axis; ``hull``: the
+   antipodal planner on the convex hull of the observed points; ``raw`` (a diagnostic):
+   antipodal pairs on the observed points alone. The methods and their meaning are the
+   registry's (:mod:`dsq.methods`), the estimators those of stage ``evaluate``
+   (:mod:`dsq.estimate.methods`).
    No candidate: ``no_grasp``.
 4. **Reach.** The ranked grasps are tried in order (each also turned half a turn about its
    approach axis, the same grasp for a parallel gripper) until inverse kinematics (mink)
@@ -27,7 +29,7 @@ Sequence, with the failure stage recorded where it stops:
    (:func:`carry_height`), carry straight across to over the bin (let go on the way:
    ``dropped_in_transit``), lower it into the bin — the known shape, carried with the hand
    from the executed grasp, centred over the bin with its lowest point
-   :data:`RELEASE_CLEARANCE` above the floor (:mod:`dsq.sim.release`; the simulator's object
+   :data:`RELEASE_CLEARANCE` above the floor (:mod:`dsq.trials.release`; the simulator's object
    pose is never read to plan it) — open and wait; success when the object rests inside
    the bin, else ``missed_bin``.
 """
@@ -43,13 +45,19 @@ import mujoco
 import numpy as np
 
 from dsq.cloud.frames import invert_transform
+from dsq.grasp.hull import plan_hull_grasps
+from dsq.grasp.obb import plan_obb_grasps
+from dsq.grasp.planner import PlannerSettings
+from dsq.grasp.raw import plan_raw_grasps
 from dsq.grasp.selection import Grasp, plan_grasps
+from dsq.methods import METHODS as REGISTRY
+from dsq.methods import table_methods
+from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 from dsq.sim import motion, panda
 from dsq.sim.collision import ObjectGeometry
 from dsq.sim.ik import pose_errors, solve_ik, straight_line_path
 from dsq.sim.physics import TrialPhysics
-from dsq.sim.release import RELEASE_CLEARANCE, known_shape, release_grip_pose
 from dsq.sim.scene import (
     FIXED_CAMERA,
     HAND_CAMERA,
@@ -61,13 +69,16 @@ from dsq.sim.scene import (
     set_object_pose,
     settle,
 )
+from dsq.trials.release import RELEASE_CLEARANCE, known_shape, release_grip_pose
 
 #: Failure stages, in the order a trial meets them.
 FAILURE_STAGES = ("no_grasp", "unreachable", "collision_on_approach", "slipped_on_lift",
                   "dropped_in_transit", "missed_bin")
-METHODS = ("sdsfn", "gt", "optim", "obb", "hull", "raw")
-#: The methods that plan on the observed points alone (no shape estimate).
-POINT_METHODS = ("obb", "hull", "raw")
+#: The trials' methods (the registry's ``trials`` table, :mod:`dsq.methods`).
+METHODS = table_methods("trials")
+#: The methods that plan on the observed points alone (no shape estimate) → their planner.
+POINT_PLANNERS: dict[str, Callable[..., list[Grasp]]] = {
+    "hull": plan_hull_grasps, "obb": plan_obb_grasps, "raw": plan_raw_grasps}
 #: The bin of the trials: a 40 × 30 cm tote, 10 cm deep, to the robot's right front.
 BIN_CENTER = (0.3, -0.5)
 BIN_HALF = (0.2, 0.15)
@@ -97,21 +108,23 @@ KICK_SPIN = 0.5
 
 
 
-@dataclass
+@dataclass(frozen=True)
 class TrialSettings:
-    """What a trial does; lengths in metres, times in seconds."""
+    """What a trial does; lengths in metres, times in seconds. The first four come from the
+    ``grasp`` params (no defaults here: the profile is their one home); the rest are the
+    trial's fixed geometry."""
 
-    camera: str = "fixed"
+    camera: str
+    grasp_samples: int
+    max_attempts: int
+    log_rate: float
+    scene: SceneConfig = field(default_factory=lambda: trial_scene_config())
     placement_x: tuple[float, float] = (0.45, 0.6)
     placement_y: tuple[float, float] = (-0.12, 0.12)
-    grasp_samples: int = 300
-    max_attempts: int = 12
     pregrasp: float = 0.10
     lift: float = 0.10
     carry_height: float = 0.30
     push_tolerance: float = 0.02
-    log_rate: float = 25.0
-    scene: SceneConfig = field(default_factory=lambda: trial_scene_config())
 
 
 @dataclass
@@ -328,7 +341,6 @@ def run_trial(
     settings: TrialSettings,
     perceive: Callable[[Scene, np.ndarray, np.random.Generator], tuple[np.ndarray, np.ndarray, np.ndarray]],
     estimate: Estimator | None,
-    plan_points: Callable[..., list[Grasp]] | None,
     log: Any = None,
 ) -> TrialResult:
     """Run one trial of ``method`` (one of :data:`METHODS`).
@@ -339,28 +351,22 @@ def run_trial(
     for the same generator seed. ``perceive(scene, camera_pose, rng)`` returns the object's
     observed points (n, 3), the table point (3,) and normal (3,), world frame;
     ``estimate(points, table_point, table_normal, viewpoint)`` the DSQs (world frame) for
-    ``sdsfn`` / ``optim``, ``viewpoint`` (3,) the camera's optical centre;
-    ``plan_points(points, table_point, table_normal, rng, viewpoint=…)`` the grasps of a
-    method in :data:`POINT_METHODS`. The carry and the release are planned from the
-    executed grasp, the hand's pose and the known shape (:func:`dsq.sim.release.known_shape`);
+    an ``estimate`` method of the registry, ``viewpoint`` (3,) the camera's optical centre;
+    a method in :data:`POINT_PLANNERS` plans on the points with its planner. The carry and the
+    release are planned from the executed grasp, the hand's pose and the known shape
+    (:func:`dsq.trials.release.known_shape`);
     the simulated object pose only decides the outcome. ``log``: a
-    :class:`dsq.sim.trial_log.TrialLogger` or None.
+    :class:`dsq.trial_log.TrialLogger` or None.
     """
     if method not in METHODS:
         raise ValueError(f"unknown method {method!r}; expected one of {', '.join(METHODS)}")
     started = time.perf_counter()
     drop = placement(seed_rng, settings, mesh_vertices)
-    rng = np.random.default_rng(seed_rng.integers(2**63))
+    rng = rng_for(int(seed_rng.integers(2**63)))
     # Perception draws from its own stream, so a perception shared by the methods of one
     # placement leaves every later draw as it would be without sharing.
-    perceive_rng = np.random.default_rng(seed_rng.integers(2**63))
-    scene = build_scene(geometry, settings.scene, drop)
-    set_object_pose(scene, drop)
-    settle(scene, max_time=4.0)
-    # A small random spin, then settle again: an object balanced in an unstable equilibrium
-    # (an ellipsoid on its tip) falls into a stable resting pose, as a real one would.
-    scene.data.qvel[scene.object_dof_adr + 3 : scene.object_dof_adr + 6] = rng.normal(scale=KICK_SPIN, size=3)
-    settled = settle(scene, max_time=4.0).pose
+    perceive_rng = rng_for(int(seed_rng.integers(2**63)))
+    scene, settled = _place(geometry, settings, drop, rng)
     recorder = Recorder(scene, log, settings.log_rate)
     t = scene.data.time
 
@@ -369,7 +375,6 @@ def run_trial(
             log.event(scene.data.time, stage, message)
 
     outcome = _Outcome(started, settled, log)
-
     event("place", f"settled at {np.round(settled[:3, 3], 3).tolist()}")
     cam = camera_pose(scene, FIXED_CAMERA if settings.camera == "fixed" else HAND_CAMERA)
     points, table_point, table_normal = perceive(scene, cam, perceive_rng)
@@ -377,27 +382,8 @@ def run_trial(
         log.cloud(t, points)
     event("perceive", f"{len(points)} object points")
 
-    began = time.perf_counter()
-    if method == "gt":
-        dsqs = [d.transformed(settled) for d in true_parts]
-        table_point = np.array([0.0, 0.0, settings.scene.table_top])
-        table_normal = np.array([0.0, 0.0, 1.0])
-    elif method in POINT_METHODS:
-        dsqs = []
-    else:
-        assert estimate is not None
-        dsqs = estimate(points, table_point, table_normal, cam[:3, 3]) if len(points) else []
-    outcome.estimate_ms, outcome.dsqs, outcome.observed = 1000.0 * (time.perf_counter() - began), dsqs, len(points)
-    if log is not None and dsqs:
-        log.primitives(t, dsqs)
-
-    began = time.perf_counter()
-    if method in POINT_METHODS:
-        assert plan_points is not None
-        grasps = plan_points(points, table_point, table_normal, rng, viewpoint=cam[:3, 3]) if len(points) else []
-    else:
-        grasps = plan_grasps(dsqs, table_point, table_normal, rng, samples=settings.grasp_samples) if dsqs else []
-    outcome.plan_ms, outcome.candidates = 1000.0 * (time.perf_counter() - began), len(grasps)
+    view = _View(points, table_point, table_normal, cam[:3, 3])
+    view, grasps = _estimate_and_plan(method, view, true_parts, settled, settings, estimate, rng, outcome, t)
     if not grasps:
         event("plan", "no grasp found")
         return outcome.result(scene.data.time, False, "no_grasp")
@@ -412,7 +398,68 @@ def run_trial(
         return outcome.result(scene.data.time, False, "unreachable")
     rank = next(i for i, g in enumerate(grasps) if g is plan.grasp)  # identity: a Grasp holds arrays
     event("plan", f"grasp {rank} of {len(grasps)}, width {plan.grasp.width:.3f} m")
+    success, stage = _execute(scene, plan, view, outcome.dsqs, mesh_vertices, settings, recorder, event)
+    return outcome.result(scene.data.time, success, stage)
 
+
+@dataclass(frozen=True)
+class _View:
+    """What the robot saw: the object's points (n, 3), the table point (3,) and normal (3,)
+    (the true table for ``gt``) and the camera's optical centre (3,), world frame."""
+
+    points: np.ndarray
+    table_point: np.ndarray
+    table_normal: np.ndarray
+    viewpoint: np.ndarray
+
+
+def _place(geometry: ObjectGeometry, settings: TrialSettings, drop: np.ndarray,
+           rng: np.random.Generator) -> tuple[Scene, np.ndarray]:
+    """The scene with the object dropped at ``drop`` (4, 4) and settled, and its settled pose."""
+    scene = build_scene(geometry, settings.scene, drop)
+    set_object_pose(scene, drop)
+    settle(scene, max_time=4.0)
+    # A small random spin, then settle again: an object balanced in an unstable equilibrium
+    # (an ellipsoid on its tip) falls into a stable resting pose, as a real one would.
+    scene.data.qvel[scene.object_dof_adr + 3 : scene.object_dof_adr + 6] = rng.normal(scale=KICK_SPIN, size=3)
+    return scene, settle(scene, max_time=4.0).pose
+
+
+def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], settled: np.ndarray,
+                       settings: TrialSettings, estimate: Estimator | None, rng: np.random.Generator,
+                       outcome: "_Outcome", t: float) -> tuple[_View, list[Grasp]]:
+    """The method's shape (recorded in ``outcome`` and the log) and its ranked grasps."""
+    points = view.points
+    began = time.perf_counter()
+    if REGISTRY[method].kind == "truth":
+        dsqs = [d.transformed(settled) for d in true_parts]
+        view = _View(points, np.array([0.0, 0.0, settings.scene.table_top]), np.array([0.0, 0.0, 1.0]),
+                     view.viewpoint)
+    elif method in POINT_PLANNERS:
+        dsqs = []
+    else:
+        assert estimate is not None
+        dsqs = estimate(points, view.table_point, view.table_normal, view.viewpoint) if len(points) else []
+    outcome.estimate_ms, outcome.dsqs, outcome.observed = 1000.0 * (time.perf_counter() - began), dsqs, len(points)
+    if outcome.log is not None and dsqs:
+        outcome.log.primitives(t, dsqs)
+
+    began = time.perf_counter()
+    planner = PlannerSettings(samples=settings.grasp_samples)
+    if method in POINT_PLANNERS:
+        grasps = POINT_PLANNERS[method](points, view.table_point, view.table_normal, rng, viewpoint=view.viewpoint,
+                                        settings=planner) if len(points) else []
+    else:
+        grasps = plan_grasps(dsqs, view.table_point, view.table_normal, rng, settings=planner) if dsqs else []
+    outcome.plan_ms, outcome.candidates = 1000.0 * (time.perf_counter() - began), len(grasps)
+    return view, grasps
+
+
+def _execute(scene: Scene, plan: "_Plan", view: _View, dsqs: list[DSQ], mesh_vertices: np.ndarray,
+             settings: TrialSettings, recorder: "Recorder", event: Callable[[str, str], None]
+             ) -> tuple[bool, str | None]:
+    """Approach, close, lift, carry and release; the success and the failure stage (None on
+    success)."""
     model, data, body = scene.model, scene.data, scene.object_body_id
     motion.set_gripper(model, data, min(plan.grasp.opening + 0.01, panda.MAX_WIDTH), 0.3, recorder)
     motion.move_arm(model, data, plan.q_pre, 1.5, 0.2, recorder)
@@ -423,7 +470,7 @@ def run_trial(
         pose_errors(before, after)[1] > math.radians(20.0)
     if pushed:
         event("approach", "the hand pushed the object")
-        return outcome.result(scene.data.time, False, "collision_on_approach")
+        return False, "collision_on_approach"
     width = motion.close_gripper(model, data, observer=recorder)
     event("close", f"fingers stopped at {width:.3f} m")
     z0 = object_pose(scene)[2, 3]
@@ -439,16 +486,16 @@ def run_trial(
     lifted = object_pose(scene)[2, 3] - z0
     if not held() or lifted < 0.5 * settings.lift:
         event("lift", f"not held (raised {lifted:.3f} m)")
-        return outcome.result(scene.data.time, False, "slipped_on_lift")
+        return False, "slipped_on_lift"
     motion.follow_path(model, data, plan.carry_path, 2.0, 0.2, recorder)
     if not held() or object_pose(scene)[2, 3] < z0 + 0.5 * settings.lift:
         event("carry", "dropped on the way")
-        return outcome.result(scene.data.time, False, "dropped_in_transit")
+        return False, "dropped_in_transit"
     # Down into the bin from above it: a short move, so the hand stays clear of the walls.
-    shape = known_shape(dsqs, points, table_point, table_normal)
+    shape = known_shape(dsqs, view.points, view.table_point, view.table_normal)
     motion.move_arm(model, data, _release_configuration(model, data, plan, shape, scene.config), 0.8, 0.2, recorder)
     motion.set_gripper(model, data, panda.MAX_WIDTH, 0.4, recorder)
     motion.hold(model, data, 1.0, recorder)
     success = _in_bin(scene, mesh_vertices)
     event("release", "in the bin" if success else "missed the bin")
-    return outcome.result(scene.data.time, success, None if success else "missed_bin")
+    return success, None if success else "missed_bin"

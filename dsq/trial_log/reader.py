@@ -12,7 +12,7 @@ import numpy as np
 from mcap.reader import make_reader
 
 from dsq.shape.primitive import DSQ
-from dsq.sim.trial_log.schema import ARM_JOINT_NAMES, FORMAT, METADATA_SCHEMA, TrialLogError
+from dsq.trial_log.schema import ARM_JOINT_NAMES, FORMAT, METADATA_SCHEMA, TrialLogError
 
 # --------------------------------------------------------------------------------------------
 # Reader
@@ -155,14 +155,5 @@ def _read(path: Path) -> TrialLog:
         outcome = {**outcome}
         outcome.setdefault("failure_stage", None)
         outcome.setdefault("plan_ms", None)
-    return TrialLog(
-        metadata=metadata,
-        cloud=cloud,
-        primitives=primitives,
-        grasps=grasps,
-        joint_states=joint_states,
-        object_poses=object_poses,
-        events=events,
-        outcome=outcome,
-        topics=dict(sorted(counts.items())),
-    )
+    return TrialLog(metadata=metadata, cloud=cloud, primitives=primitives, grasps=grasps, joint_states=joint_states,
+                    object_poses=object_poses, events=events, outcome=outcome, topics=dict(sorted(counts.items())))

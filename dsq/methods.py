@@ -1,0 +1,117 @@
+"""The method registry: every shape-estimation and grasp method by name, once.
+
+A :class:`Method` says what a name means (its label and one-line summary), which tables it
+is reported in and what it needs from the view (segmentation network, the viewpoint, the
+table plane, the true shape). The code behind each name lives below the registry:
+
+* ``kind == "estimate"``: an estimator giving a union of DSQs,
+  :data:`dsq.estimate.methods.ESTIMATORS` (stage ``evaluate``, the external table, the grasp
+  trials, which plan on the DSQs with :func:`dsq.grasp.selection.plan_grasps`);
+* ``kind == "points"``: a baseline that works on the observed points alone — a naive
+  completion scored by IoU (:mod:`dsq.eval.external`) or a grasp planner
+  (:data:`dsq.trials.trial.POINT_PLANNERS`);
+* ``kind == "truth"``: the true parts at the true pose (the trials' upper bound).
+
+Adding a method is one entry here plus its estimator (or planner); evaluate, the trials, the
+figures and REPORT.md read the names, labels and tables from here. Pure Python: the report
+stage and the params schema import it without numpy or torch.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+__all__ = ["HEADLINE", "METHODS", "Method", "TABLES", "TABLE_TITLES", "label", "table_methods"]
+
+#: The tables methods are reported in: the thesis's Tables 4.1 and 4.2, the external meshes
+#: (no one here made them) and the pick-and-place trials (Table 4.3).
+TABLES: tuple[str, ...] = ("primitives", "objects", "external", "trials")
+TABLE_TITLES: dict[str, str] = {
+    "primitives": "Table 4.1 — single primitives",
+    "objects": "Table 4.2 — all twelve classes",
+    "external": "Meshes no one here made",
+    "trials": "Table 4.3 — pick-and-place trials",
+}
+#: What a method may need besides the cloud.
+NEEDS: tuple[str, ...] = ("networks", "segmentation", "viewpoint", "table", "truth")
+
+
+@dataclass(frozen=True)
+class Method:
+    """One method: ``name`` (the key everywhere: params, predictions, trials, columns),
+    ``label`` (figures and REPORT.md), ``summary`` (what it does with the cloud of one view),
+    ``tables`` (where it is reported, in :data:`TABLES`), ``kind`` (``estimate``, ``points``
+    or ``truth``), ``needs`` (in :data:`NEEDS`) and ``diagnostic`` (reported beside the
+    headline comparison, not in it)."""
+
+    name: str
+    label: str
+    summary: str
+    tables: tuple[str, ...]
+    kind: str = "estimate"
+    needs: tuple[str, ...] = ()
+    diagnostic: bool = False
+
+    def __post_init__(self) -> None:
+        if self.kind not in ("estimate", "points", "truth"):
+            raise ValueError(f"method {self.name}: unknown kind {self.kind!r}")
+        unknown = [t for t in self.tables if t not in TABLES] + [n for n in self.needs if n not in NEEDS]
+        if unknown:
+            raise ValueError(f"method {self.name}: unknown tables or needs {unknown}")
+
+
+_ALL = (
+    Method("dsqnet", "DSQNet (seg. + SDSFN)", "segmentation network → SDSFN per part (thesis §3.1)",
+           ("objects", "external"), needs=("networks", "segmentation")),
+    Method("icp", "multi-start ICP", "the same segmentation → multi-start ICP per part against a primitive library",
+           ("objects",), needs=("networks", "segmentation", "viewpoint")),
+    Method("dsqnet_vis", "DSQNet + visibility",
+           "DSQNet's union → visibility-consistent refinement and bent-tube alternatives, all parts at once",
+           ("objects", "external", "trials"), needs=("networks", "segmentation", "viewpoint")),
+    Method("sdsfn", "SDSFN", "the whole cloud as one primitive → SDSFN (no segmentation)",
+           ("primitives", "external"), needs=("networks",)),
+    Method("optim", "optimisation", "the whole cloud → gradient-descent fit of one DSQ to the visible points",
+           ("primitives", "external")),
+    Method("sdsfn_refined", "SDSFN + refinement",
+           "SDSFN's estimate → a few robust gradient steps on the visible points", ("primitives",),
+           needs=("networks",)),
+    Method("sdsfn_vis", "SDSFN + visibility",
+           "SDSFN's estimate → visibility-consistent refinement, with a bent-tube alternative where the "
+           "points cover an arc", ("primitives",), needs=("networks", "viewpoint")),
+    Method("optim_vis", "optimisation + visibility",
+           "gradient-descent fit with the free-space and silhouette terms added", ("primitives",),
+           needs=("viewpoint",)),
+    Method("seg_optim", "seg. + optimisation",
+           "the same segmentation → one gradient-descent DSQ per segment", ("trials",),
+           needs=("networks", "segmentation")),
+    Method("gt", "ground truth", "the true parts at the settled pose (the upper bound)", ("trials",),
+           kind="truth", needs=("truth",)),
+    Method("hull", "visible points' convex hull",
+           "the convex hull of the observed points, extruded down to the table plane where it is known",
+           ("external", "trials"), kind="points"),
+    Method("box", "visible points' oriented box", "the minimum-volume oriented bounding box of the observed points",
+           ("external",), kind="points"),
+    Method("obb", "bounding box on the table",
+           "the gravity-aligned bounding box of the observed points resting on the table, grasped across a face pair",
+           ("trials",), kind="points", needs=("table",)),
+    Method("raw", "raw points (diagnostic)", "antipodal pairs on the observed points alone (needs both contacts seen)",
+           ("trials",), kind="points", needs=("viewpoint",), diagnostic=True),
+)
+#: Every method by name. The order is the tables' column order (each table takes its methods in
+#: this order: Table 4.2 DSQNet, ICP, DSQNet + visibility, as the thesis prints them).
+METHODS: dict[str, Method] = {m.name: m for m in _ALL}
+#: The method each table's comparisons are made against: the project's best estimate.
+HEADLINE: dict[str, str] = {"primitives": "sdsfn_vis", "objects": "dsqnet_vis", "external": "dsqnet_vis",
+                            "trials": "dsqnet_vis"}
+
+
+def table_methods(table: str) -> tuple[str, ...]:
+    """The names of the methods reported in ``table`` (one of :data:`TABLES`), registry order."""
+    if table not in TABLES:
+        raise ValueError(f"unknown table {table!r}; expected one of {', '.join(TABLES)}")
+    return tuple(m.name for m in _ALL if table in m.tables)
+
+
+def label(name: str) -> str:
+    """The display label of method ``name``."""
+    return METHODS[name].label
