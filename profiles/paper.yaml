@@ -94,7 +94,8 @@ grasp:
   trials_per_object: 20
   # Distinct YCB-sized instances of each object, drawn at trial time (trial k uses k mod n).
   instances_per_object: 3
-  # obb, hull: baselines on the observed points; raw: a diagnostic (needs both contacts seen).
+  # dsqnet_vis: the project's estimate (seg. + SDSFN + visibility); seg_optim: seg. + gradient-descent
+  # fit per segment; obb, hull: baselines on the observed points; raw: a diagnostic (dsq/methods.py).
   methods: [dsqnet_vis, gt, seg_optim, obb, hull, raw]
   camera: fixed
   workers: 2
