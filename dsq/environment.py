@@ -18,6 +18,7 @@ import re
 import sys
 from importlib import metadata as importlib_metadata
 from pathlib import Path
+from typing import Any
 
 from dsq.errors import DsqError
 
@@ -29,6 +30,7 @@ __all__ = [
     "normalise",
     "package_versions",
     "read_lock",
+    "run_record",
 ]
 
 #: The distributions whose versions shape the numbers (the rest only move bytes around).
@@ -116,6 +118,18 @@ def package_versions(names: tuple[str, ...] = RESULT_PACKAGES) -> dict[str, str]
         except importlib_metadata.PackageNotFoundError:
             continue
     return versions
+
+
+def run_record(started: float, workers: int, profile: str) -> dict[str, Any]:
+    """What every stage's metrics say of the run: its ``seconds`` since ``started`` (a
+    ``time.perf_counter()`` value), its ``workers``, the machine, the package versions and the
+    params' ``profile``."""
+    import time
+
+    from dsq.hardware import describe
+
+    return {"seconds": time.perf_counter() - started, "workers": workers, "hardware": describe(),
+            "environment": package_versions(), "profile": profile}
 
 
 def main(argv: list[str] | None = None) -> int:

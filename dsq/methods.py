@@ -100,9 +100,11 @@ _ALL = (
 #: Every method by name. The order is the tables' column order (each table takes its methods in
 #: this order: Table 4.2 DSQNet, ICP, DSQNet + visibility, as the thesis prints them).
 METHODS: dict[str, Method] = {m.name: m for m in _ALL}
-#: The method each table's comparisons are made against: the project's best estimate.
-HEADLINE: dict[str, str] = {"primitives": "sdsfn_vis", "objects": "dsqnet_vis", "external": "dsqnet_vis",
-                            "trials": "dsqnet_vis"}
+#: The method the other methods of a table are compared with, pair by pair: in the trials,
+#: McNemar's exact test of it against every other method (stage grasp, REPORT.md). The
+#: evaluation's tables report fixed pairs instead (SDSFN against the optimisation, DSQNet
+#: against ICP, each method with and without the visibility terms; dsq/eval/tables.py).
+HEADLINE: dict[str, str] = {"trials": "dsqnet_vis"}
 
 
 def table_methods(table: str) -> tuple[str, ...]:

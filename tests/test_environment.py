@@ -114,3 +114,15 @@ def test_import_dsq_pins_numpy_before_it_loads() -> None:
     env = {k: v for k, v in os.environ.items() if k not in PINNED_DISPATCH and k != "DSQ_NATIVE_DISPATCH"}
     done = subprocess.run([sys.executable, "-c", code], capture_output=True, text=True, env=env, check=True)
     assert done.stdout.split() == [*PINNED_DISPATCH["NPY_DISABLE_CPU_FEATURES"].split(), "False"]
+
+
+def test_the_run_record_names_the_run() -> None:
+    import time
+
+    from dsq.environment import run_record
+
+    started = time.perf_counter() - 2.0
+    record = run_record(started, 3, "tiny")
+    assert set(record) == {"seconds", "workers", "hardware", "environment", "profile"}
+    assert 2.0 <= record["seconds"] < 60.0 and record["workers"] == 3 and record["profile"] == "tiny"
+    assert record["environment"]["torch"] == package_versions()["torch"]

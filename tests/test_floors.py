@@ -132,3 +132,19 @@ def test_the_report_reads_results_not_stage_code() -> None:
             reached.add(module)
             todo.extend(GRAPH[module])
     assert not {m for m in reached if _unit(m) in ("dsq.eval", "dsq.trials")}
+
+
+#: Functions allowed past :data:`MAX_FUNCTION_LINES`: the report's template (one f-string).
+LONG_TEMPLATES = {("dsq.report.reporting", "build_report")}
+MAX_FUNCTION_LINES = 80
+
+
+def test_functions_are_short() -> None:
+    long = []
+    for module, path in MODULES.items():
+        for node in ast.walk(ast.parse(path.read_text())):
+            if isinstance(node, (ast.FunctionDef, ast.AsyncFunctionDef)):
+                lines = node.end_lineno - node.lineno + 1
+                if lines > MAX_FUNCTION_LINES and (module, node.name) not in LONG_TEMPLATES:
+                    long.append(f"{module}.{node.name}: {lines} lines")
+    assert not long, f"split these (at most {MAX_FUNCTION_LINES} lines): {long}"

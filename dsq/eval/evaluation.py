@@ -226,11 +226,10 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     objects.csv, external.csv, metrics.json} and return the metrics (the figures are the
     report stage's)."""
     from dsq.atomic import claim_results_dir, open_results_dir, write_json
-    from dsq.environment import package_versions
+    from dsq.environment import run_record
     from dsq.eval import tables
     from dsq.eval.external import external_samples
     from dsq.eval.samples import test_samples
-    from dsq.hardware import describe
     from dsq.nets.model_file import load_payload
     from dsq.render.settings import RenderSettings
     from dsq.tables import write_csv
@@ -268,11 +267,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
         "views_rendered": render.views,
         "icp_values": settings.estimate.icp.values,
         "iou_resolution": settings.iou_resolution,
-        "seconds": time.perf_counter() - started,
-        "workers": settings.workers,
-        "hardware": describe(),
-        "environment": package_versions(),
-        "profile": params_schema.profile_of(params),
+        **run_record(started, settings.workers, params_schema.profile_of(params)),
     }
     write_json(metrics, out_dir / "metrics.json")
     return metrics

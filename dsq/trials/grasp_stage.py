@@ -316,8 +316,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
         open_results_dir,
         write_json,
     )
-    from dsq.environment import package_versions
-    from dsq.hardware import describe
+    from dsq.environment import run_record
     from dsq.nets.model_file import load_payload
     from dsq.tables import write_csv
 
@@ -356,11 +355,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
                                                "mass_kg": None if o.mass is None else round(float(o.mass), 4)}
                       for o in objects},
         "trials": len(rows),
-        "seconds": time.perf_counter() - started,
-        "workers": settings.workers,
-        "hardware": describe(),
-        "environment": package_versions(),
-        "profile": params_schema.profile_of(params),
+        **run_record(started, settings.workers, params_schema.profile_of(params)),
     }
     write_json(metrics, out_dir / "metrics.json")
     return metrics
