@@ -280,6 +280,7 @@ stages:
       - dsq/environment.py
       - dsq/errors.py
       - dsq/fields.py
+      - dsq/hardware.py
       - dsq/methods.py
       - dsq/params_schema.py
       - dsq/seeding.py
