@@ -179,7 +179,7 @@ def _outputs(root: Path, tag: str) -> dict[str, Path]:
     out = root / tag
     return {"dir": out, "seg_model": out / "models/seg.pt", "seg_reports": out / "reports", "seg_checkpoint": out / "ck/seg.pt",
             "fit_model": out / "models/fit.pt", "fit_reports": out / "reports", "fit_checkpoints": out / "ck/fit",
-            "interrupted": out / "ck/interrupted.pt"}
+            "interrupted": out / "partial/interrupted.pt"}
 
 
 def _stages(root: Path, tag: str) -> None:
@@ -271,7 +271,9 @@ def test_rank_0_alone_writes(runs: Path) -> None:
     assert list(_outputs(runs, "world2/rank1")["dir"].iterdir()) == []
     written = sorted(p.relative_to(runs / "world2/rank0").as_posix() for p in (runs / "world2/rank0").rglob("*")
                      if p.is_file())
-    assert written == ["ck/fit/fit-all.pt", "ck/interrupted.pt", "ck/seg.pt", "models/fit.pt", "models/seg.pt",
+    # The drivers open their results folders (marked) on rank 0 alone.
+    assert written == ["ck/.dsq-output", "ck/fit/.dsq-output", "ck/fit/fit-all.pt", "ck/seg.pt", "models/.dsq-output",
+                       "models/fit.pt", "models/seg.pt", "partial/interrupted.pt", "reports/.dsq-output",
                        "reports/fit_curves.csv", "reports/fit_metrics.json", "reports/seg_curves.csv",
                        "reports/seg_metrics.json"]
 
