@@ -32,9 +32,15 @@ class ReportInputError(DsqError):
     """A missing or malformed artifact (one-line message)."""
 
 
-def _json(path: Path) -> dict[str, Any]:
+def _exists(path: Path) -> Path:
+    """``path``, or a :class:`ReportInputError` naming it when the file is missing."""
     if not path.is_file():
         raise ReportInputError(f"artifact not found: {path} (run `dvc repro` for the stage that writes it)")
+    return path
+
+
+def _json(path: Path) -> dict[str, Any]:
+    _exists(path)
     try:
         return json.loads(path.read_text())
     except json.JSONDecodeError as exc:
@@ -42,8 +48,7 @@ def _json(path: Path) -> dict[str, Any]:
 
 
 def _csv(path: Path) -> list[dict[str, Any]]:
-    if not path.is_file():
-        raise ReportInputError(f"artifact not found: {path} (run `dvc repro` for the stage that writes it)")
+    _exists(path)
     return read_csv(path)
 
 
@@ -396,12 +401,6 @@ def draw_figures(reports: Path, thesis_path: Path, objects_dir: Path, views_dir:
                                        f"{shown['object']} ({shown['method']}), trial {shown['trial_id']}")
             written.append("trial.png")
     return written
-
-
-def _exists(path: Path) -> Path:
-    if not path.is_file():
-        raise ReportInputError(f"artifact not found: {path} (run `dvc repro` for the stage that writes it)")
-    return path
 
 
 def run_report_stage(params: dict[str, Any], reports: Path, thesis_path: Path, objects_dir: Path,
