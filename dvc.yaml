@@ -187,6 +187,7 @@ stages:
       - dsq/data
       - dsq/estimate
       - dsq/eval
+      - dsq/grasp
       - dsq/metrics
       - dsq/nets
       - dsq/objects
@@ -208,7 +209,9 @@ stages:
           cache: false
       - reports/eval/objects.csv:
           cache: false
-      - reports/eval/external.csv:
+      - reports/eval/free_pose.csv:
+          cache: false
+      - reports/eval/tabletop.csv:
           cache: false
     metrics:
       - reports/eval/metrics.json:
@@ -301,7 +304,8 @@ stages:
       - reports/eval/predictions.parquet
       - reports/eval/primitives.csv
       - reports/eval/objects.csv
-      - reports/eval/external.csv
+      - reports/eval/free_pose.csv
+      - reports/eval/tabletop.csv
       - reports/grasp/metrics.json
       - reports/grasp/trials.parquet
       - reports/grasp/logs

@@ -86,7 +86,8 @@ evaluate:
   # Primitive samples fitted as one torch batch by the whole-cloud optimisation.
   optim_batch: 32
   workers: 2
-  external: {views_per_mesh: 2}
+  # Out-of-distribution tables (free pose, tabletop): views of each of the 40 external meshes.
+  external: {views_per_mesh: 3}
 
 grasp:
   objects: [snack_box, cube, spam, pringles, baseball, tennis_ball, apple, bottle, screwdriver, hammer, dumbbell,

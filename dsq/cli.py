@@ -1,12 +1,16 @@
 """Command line (DESIGN.md §6):
 
-- ``python -m dsq recognise CLOUD [--out shapes.json] [--mesh out.ply] [--png out.png]``
-- ``python -m dsq grasp CLOUD [--out grasps.json] [--table-normal x,y,z]``
+- ``python -m dsq recognise CLOUD [--out shapes.json] [--mesh out.ply] [--png out.png] [--table a,b,c,d]``
+- ``python -m dsq grasp CLOUD [--out grasps.json] [--table a,b,c,d | --table-normal x,y,z]``
 
 CLOUD is a PLY, PCD, XYZ or NPY point cloud of one object (any frame, metres). ``recognise``
 writes (``--out``, ``--mesh``, ``--png``: all of them or none), then prints, the DSQ JSON
 (DESIGN.md §2); ``grasp`` the ranked grasps in CLOUD's frame, best first, with the primitives
-they were planned on. Bad input gets one line on stderr and exit status 2.
+they were planned on. ``--table a,b,c,d`` is the plane n·x + d = 0 the object rests on (CLOUD's
+frame, n pointing up, metres): the estimate is held above it and brought down onto it, and
+``grasp`` keeps the hand clear of it; ``grasp``'s ``--table-normal`` is the shorthand for the
+plane with that normal through the cloud's lowest point (used in the refinement only where the
+viewpoint is above it). Bad input gets one line on stderr and exit status 2.
 
 Arguments, output paths, the cloud and the model files are checked before torch is imported,
 so a mistake is reported at once. A reader that closes stdout early (``| head``) is not an
@@ -26,6 +30,7 @@ import numpy as np
 
 from dsq.cloud.io import check_points, pcd_viewpoint, prepare_cloud, read_cloud
 from dsq.errors import DsqError
+from dsq.estimate.table import TablePlane, TablePlaneError, check_table, parse_table
 from dsq.outputs import OutputSet
 from dsq.seeding import rng_for
 
@@ -48,10 +53,17 @@ def _parser() -> argparse.ArgumentParser:
     grasp = sub.add_parser("grasp", help="ranked antipodal grasps for one object on a table")
     grasp.add_argument("cloud", type=Path, help="point cloud file (.ply, .pcd, .xyz, .npy), metres")
     grasp.add_argument("--out", type=Path, help="write the grasps JSON here")
-    grasp.add_argument("--table-normal", default="0,0,1",
+    grasp.add_argument("--table-normal", default=None,
                        help="the table's upward normal in CLOUD's frame, x,y,z (default 0,0,1); the table "
-                            "plane passes through the cloud's lowest point along it")
+                            "plane passes through the cloud's lowest point along it, and the refinement uses it "
+                            "where the viewpoint is above it (not with --table)")
     grasp.add_argument("--max-grasps", type=int, default=20, help="how many grasps to print (default 20)")
+    table_help = ("the plane the object rests on, a,b,c,d for n·x + d = 0 in CLOUD's frame, n pointing up "
+                  "(towards the sensor), metres; the refined estimate is held above it and brought down onto it{} "
+                  "(default: {}). Write --table=-0.1,0,1,0 when it starts with a minus sign")
+    rec.add_argument("--table", default=None, help=table_help.format("", "no table"))
+    grasp.add_argument("--table", default=None, help=table_help.format(", and the grasps keep the hand clear of it",
+                                                                       "the plane of --table-normal"))
     for command in (rec, grasp):
         command.add_argument("--viewpoint", default=None,
                              help="where the sensor was, x,y,z in CLOUD's frame (default: a PCD's VIEWPOINT, else "
@@ -180,20 +192,35 @@ def _write_text(text: str):
 
 
 def grasp_command(args: argparse.Namespace) -> int:
-    normal = parse_normal(args.table_normal)
+    if args.table is not None and args.table_normal is not None:
+        raise UsageError("give --table or --table-normal, not both")
+    # Both forms are parsed before the cloud is read, so a malformed one is refused at once.
+    plane = None if args.table is None else parse_table(args.table)
+    normal = parse_normal("0,0,1" if args.table_normal is None else args.table_normal)
     if args.max_grasps < 1:
         raise UsageError(f"--max-grasps must be at least 1, got {args.max_grasps}")
     outputs = OutputSet(inputs=(args.cloud,))
     outputs.add("--out", args.out, (".json",))
     points = _load(args)
+    if plane is not None:
+        table = refining = check_table(plane, points, args.viewpoint)
+    else:
+        # The shorthand's plane bounds the grasps as it always has; it informs the refinement only
+        # where it passes the checks (a cloud in the camera's own frame with the default normal
+        # has the camera under it).
+        table = TablePlane.from_normal(normal, points)
+        try:
+            refining = check_table(table, points, args.viewpoint)
+        except TablePlaneError as exc:
+            refining = None
+            args.notes.append(f"--table-normal: the refinement does not use the table: {exc}")
 
     from dsq.grasp.planner import PlannerSettings
     from dsq.grasp.selection import plan_grasps
 
     recogniser = _recogniser(args)
-    dsqs = recogniser.recognise(points, args.viewpoint)
-    table_point = points[np.argmin(points @ normal)]
-    grasps = plan_grasps(dsqs, table_point, normal, rng_for(0),
+    dsqs = recogniser.recognise(points, args.viewpoint, table=refining)
+    grasps = plan_grasps(dsqs, table.point, table.normal, rng_for(0),
                          PlannerSettings(max_grasps=args.max_grasps))
     result: dict[str, Any] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
     text = json.dumps(result, indent=2)
@@ -205,16 +232,20 @@ def grasp_command(args: argparse.Namespace) -> int:
 
 
 def recognise_command(args: argparse.Namespace) -> int:
+    plane = None if args.table is None else parse_table(args.table)  # refused before the cloud is read
     outputs = OutputSet(inputs=(args.cloud,))
     outputs.add("--out", args.out, (".json",))
     outputs.add("--mesh", args.mesh, MESH_SUFFIXES)
     outputs.add("--png", args.png, (".png",))
     points = _load(args)
+    table = None if plane is None else check_table(plane, points, args.viewpoint)
+    if table is not None and args.viewpoint is None:
+        args.notes.append("--table is not used with --viewpoint none: it constrains the refinement only")
 
     from dsq.shape.primitive import primitives_to_json
 
     recogniser = _recogniser(args)
-    dsqs = recogniser.recognise(points, args.viewpoint)
+    dsqs = recogniser.recognise(points, args.viewpoint, table=table)
     text = primitives_to_json(dsqs)
     if args.out:
         outputs.set("--out", _write_text(text))

@@ -5,12 +5,13 @@ is reported in and what it needs from the view (segmentation network, the viewpo
 table plane, the true shape). The code behind each name lives below the registry:
 
 * ``kind == "estimate"``: an estimator giving a union of DSQs,
-  :data:`dsq.estimate.methods.ESTIMATORS` (stage ``evaluate``, the external table, the grasp
+  :data:`dsq.estimate.methods.ESTIMATORS` (stage ``evaluate``, the out-of-distribution tables, the grasp
   trials, which plan on the DSQs with :func:`dsq.grasp.selection.plan_grasps`);
 * ``kind == "points"``: a baseline that works on the observed points alone — a naive
   completion scored by IoU (:mod:`dsq.eval.external`) or a grasp planner
   (:data:`dsq.trials.trial.POINT_PLANNERS`);
-* ``kind == "truth"``: the true parts at the true pose (the trials' upper bound).
+* ``kind == "truth"``: what the truth gives: the true parts at the true pose (the trials'
+  upper bound), the ceiling of a convex completion (:mod:`dsq.eval.ceiling`).
 
 Adding a method is one entry here plus its estimator (or planner); evaluate, the trials, the
 figures and REPORT.md read the names, labels and tables from here. Pure Python: the report
@@ -21,15 +22,19 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 
-__all__ = ["HEADLINE", "METHODS", "Method", "TABLES", "TABLE_TITLES", "label", "table_methods"]
+__all__ = ["HEADLINE", "METHODS", "Method", "OOD_TABLES", "TABLES", "TABLE_TITLES", "label", "table_methods"]
 
-#: The tables methods are reported in: the thesis's Tables 4.1 and 4.2, the external meshes
-#: (no one here made them) and the pick-and-place trials (Table 4.3).
-TABLES: tuple[str, ...] = ("primitives", "objects", "external", "trials")
+#: The tables methods are reported in: the thesis's Tables 4.1 and 4.2, the out-of-distribution
+#: meshes (no one here made them) in free pose and resting on a table, and the pick-and-place
+#: trials (Table 4.3).
+TABLES: tuple[str, ...] = ("primitives", "objects", "free_pose", "tabletop", "trials")
+#: The out-of-distribution tables (:mod:`dsq.eval.external`).
+OOD_TABLES: tuple[str, ...] = ("free_pose", "tabletop")
 TABLE_TITLES: dict[str, str] = {
     "primitives": "Table 4.1 — single primitives",
     "objects": "Table 4.2 — all twelve classes",
-    "external": "Meshes no one here made",
+    "free_pose": "Out of distribution — free pose",
+    "tabletop": "Out of distribution — on a table",
     "trials": "Table 4.3 — pick-and-place trials",
 }
 #: What a method may need besides the cloud.
@@ -62,16 +67,20 @@ class Method:
 
 _ALL = (
     Method("dsqnet", "DSQNet (seg. + SDSFN)", "segmentation network → SDSFN per part (thesis §3.1)",
-           ("objects", "external"), needs=("networks", "segmentation")),
+           ("objects", "free_pose", "tabletop"), needs=("networks", "segmentation")),
     Method("icp", "multi-start ICP", "the same segmentation → multi-start ICP per part against a primitive library",
            ("objects",), needs=("networks", "segmentation", "viewpoint")),
     Method("dsqnet_vis", "DSQNet + visibility",
-           "DSQNet's union → visibility-consistent refinement and bent-tube alternatives, all parts at once",
-           ("objects", "external", "trials"), needs=("networks", "segmentation", "viewpoint")),
+           "DSQNet's union → visibility-consistent refinement and bent-tube alternatives, all parts at once; "
+           "resting on the table where it is known",
+           ("objects", "free_pose", "tabletop", "trials"), needs=("networks", "segmentation", "viewpoint")),
+    Method("dsqnet_vis_no_table", "DSQNet + visibility, table unused",
+           "DSQNet + visibility with the table plane withheld (the table's share of the tabletop figure)",
+           ("tabletop",), needs=("networks", "segmentation", "viewpoint"), diagnostic=True),
     Method("sdsfn", "SDSFN", "the whole cloud as one primitive → SDSFN (no segmentation)",
-           ("primitives", "external"), needs=("networks",)),
+           ("primitives", "free_pose", "tabletop"), needs=("networks",)),
     Method("optim", "optimisation", "the whole cloud → gradient-descent fit of one DSQ to the visible points",
-           ("primitives", "external")),
+           ("primitives",)),
     Method("sdsfn_refined", "SDSFN + refinement",
            "SDSFN's estimate → a few robust gradient steps on the visible points", ("primitives",),
            needs=("networks",)),
@@ -86,14 +95,18 @@ _ALL = (
            needs=("networks", "segmentation")),
     Method("gt", "ground truth", "the true parts at the settled pose (the upper bound)", ("trials",),
            kind="truth", needs=("truth",)),
+    Method("ceiling", "ceiling (true hull, carved)",
+           "the true mesh's convex hull carved by the view's free space (dsq/eval/ceiling.py): what a convex "
+           "completion that knew the object's extent would reach", ("free_pose", "tabletop"), kind="truth",
+           needs=("truth", "viewpoint")),
     Method("hull", "visible points' convex hull",
            "the convex hull of the observed points, extruded down to the table plane where it is known",
-           ("external", "trials"), kind="points"),
+           ("free_pose", "tabletop", "trials"), kind="points"),
     Method("box", "visible points' oriented box", "the minimum-volume oriented bounding box of the observed points",
-           ("external",), kind="points"),
+           ("free_pose",), kind="points"),
     Method("obb", "bounding box on the table",
            "the gravity-aligned bounding box of the observed points resting on the table, grasped across a face pair",
-           ("trials",), kind="points", needs=("table",)),
+           ("tabletop", "trials"), kind="points", needs=("table",)),
     Method("raw", "raw points (diagnostic)", "antipodal pairs on the observed points alone (needs both contacts seen)",
            ("trials",), kind="points", needs=("viewpoint",), diagnostic=True),
 )
@@ -104,7 +117,9 @@ METHODS: dict[str, Method] = {m.name: m for m in _ALL}
 #: McNemar's exact test of it against every other method (stage grasp, REPORT.md). The
 #: evaluation's tables report fixed pairs instead (SDSFN against the optimisation, DSQNet
 #: against ICP, each method with and without the visibility terms; dsq/eval/tables.py).
-HEADLINE: dict[str, str] = {"trials": "dsqnet_vis"}
+#: In the out-of-distribution tables the paired comparison is with the best naive completion
+#: (a paired bootstrap interval, dsq/eval/tables.py).
+HEADLINE: dict[str, str] = {"trials": "dsqnet_vis", "free_pose": "dsqnet_vis", "tabletop": "dsqnet_vis"}
 
 
 def table_methods(table: str) -> tuple[str, ...]:

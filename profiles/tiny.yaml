@@ -86,6 +86,7 @@ evaluate:
   # Primitive samples fitted as one torch batch by the whole-cloud optimisation.
   optim_batch: 32
   workers: 2
+  # Out-of-distribution tables (free pose, tabletop): views of each of the 40 external meshes.
   external: {views_per_mesh: 1}
 
 grasp:

@@ -122,3 +122,38 @@ def test_the_thesis_comparison_gives_differences_and_marks() -> None:
     assert "below" in sentence and "-0.110" in sentence
     assert "above" in _beside_thesis({"sdsfn": 0.90}, thesis, "primitives", (("sdsfn", "sdsfn"),))
     assert _difference_table(rows, "primitives", {}, (("sdsfn", "sdsfn"),)) == ""
+
+
+def _ood_rows(diffs: dict[str, list[float]]) -> list[dict]:
+    """Free-pose rows: per mesh and view, hull 0.5, box 0.3, the ceiling 0.8 and DSQNet +
+    visibility 0.5 + the given difference (the other methods 0.4)."""
+    from dsq.methods import table_methods
+
+    rows = []
+    for mesh, values in diffs.items():
+        for view, d in enumerate(values):
+            iou = {"hull": 0.5, "box": 0.3, "ceiling": 0.8, "dsqnet_vis": 0.5 + d}
+            for m in table_methods("free_pose"):
+                rows.append({"sample_id": f"free_pose/{mesh}/s{view:02d}", "object_id": mesh, "class": mesh,
+                             "method": m, "table": "free_pose", "iou": iou.get(m, 0.4), "fit_loss_cm2": 0.0,
+                             "time_ms": 1.0})
+    return rows
+
+
+def test_the_comparison_with_the_best_naive_completion_is_paired_by_mesh() -> None:
+    from dsq.eval.tables import naive_comparison, summarise
+
+    rows = _ood_rows({"a": [0.1, 0.3], "b": [0.2, 0.2], "c": [0.0, 0.0], "d": [0.4, 0.4]})
+    out = naive_comparison(rows, "free_pose", seed=0)
+    assert out["best_naive"] == "hull" and out["meshes"] == 4 and out["samples"] == 8
+    assert out["difference"] == pytest.approx(0.2) and out["difference_per_mesh"] == pytest.approx(0.2)
+    low, high = out["ci95"]
+    # Resampling 4 per-mesh differences {0.2, 0.2, 0.0, 0.4}: the mean stays within [0, 0.4].
+    assert 0.0 <= low < 0.2 < high <= 0.4
+    assert out["of_ceiling"] == pytest.approx(0.7 / 0.8)
+    assert naive_comparison(rows, "free_pose", seed=0) == out  # seeded
+    summary = summarise(rows, "free_pose", ["a", "b", "c", "d"])
+    assert summary[-1]["dsqnet_vis_of_ceiling"] == pytest.approx(0.7 / 0.8)
+    # Equal shapes everywhere: no difference, a zero-width interval.
+    same = naive_comparison(_ood_rows({"a": [0.0], "b": [0.0]}), "free_pose", seed=0)
+    assert same["difference"] == 0.0 and same["ci95"] == [0.0, 0.0]

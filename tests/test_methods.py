@@ -8,7 +8,7 @@ import time
 import numpy as np
 import pytest
 
-from dsq.methods import HEADLINE, METHODS, TABLES, Method, label, table_methods
+from dsq.methods import HEADLINE, METHODS, OOD_TABLES, TABLES, Method, label, table_methods
 
 
 def test_every_method_has_its_code_and_nothing_else_does() -> None:
@@ -19,15 +19,20 @@ def test_every_method_has_its_code_and_nothing_else_does() -> None:
     estimate = {n for n, m in METHODS.items() if m.kind == "estimate"}
     assert set(ESTIMATORS) == estimate
     points = {n for n, m in METHODS.items() if m.kind == "points"}
-    assert set(NAIVE_SHAPES) == {n for n in points if "external" in METHODS[n].tables}
+    assert set(NAIVE_SHAPES) == {n for n in points if set(OOD_TABLES) & set(METHODS[n].tables)}
     assert set(POINT_PLANNERS) == {n for n in points if "trials" in METHODS[n].tables}
-    assert {n for n, m in METHODS.items() if m.kind == "truth"} == {"gt"}
+    assert {n for n, m in METHODS.items() if m.kind == "truth"} == {"gt", "ceiling"}
+    # The ceiling is scored in the out-of-distribution tables only (dsq/eval/evaluation.py).
+    assert set(METHODS["ceiling"].tables) == set(OOD_TABLES)
 
 
 def test_tables_and_labels() -> None:
     assert table_methods("primitives") == ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis")
     assert table_methods("objects") == ("dsqnet", "icp", "dsqnet_vis")
     assert set(table_methods("trials")) == {"dsqnet_vis", "seg_optim", "gt", "hull", "obb", "raw"}
+    assert table_methods("free_pose") == ("dsqnet", "dsqnet_vis", "sdsfn", "ceiling", "hull", "box")
+    assert table_methods("tabletop") == ("dsqnet", "dsqnet_vis", "dsqnet_vis_no_table", "sdsfn", "ceiling", "hull",
+                                         "obb")
     for table, name in HEADLINE.items():
         assert name in table_methods(table)
     labels = [m.label for m in METHODS.values()]

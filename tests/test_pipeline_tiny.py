@@ -69,8 +69,8 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
 
     params = load_params(tiny_repo / "params.yaml")
     every = pq.read_table(tiny_repo / "reports/eval/predictions.parquet").to_pylist()
-    rows = [r for r in every if r["table"] != "external"]
-    _check_external_rows([r for r in every if r["table"] == "external"], params, tiny_repo)
+    rows = [r for r in every if r["table"] in ("primitives", "objects")]
+    _check_external_rows([r for r in every if r["table"] not in ("primitives", "objects")], params, tiny_repo)
     methods_of: dict[str, set[str]] = {}
     for r in rows:
         methods_of.setdefault(r["sample_id"], set()).add(r["method"])
@@ -96,22 +96,32 @@ def test_evaluation_artifacts(tiny_repo: Path) -> None:
 
 
 def _check_external_rows(rows: list[dict], params: dict, tiny_repo: Path) -> None:
-    """The out-of-distribution rows: every method on every sample, recomputable from the row."""
-    from dsq.eval.external import EXTERNAL_MESHES, external_mesh
+    """The out-of-distribution rows: every method of its protocol's table on every sample of
+    both protocols, recomputable from the row; the comparison with the best naive completion."""
+    from dsq.eval.external import EXTERNAL_MESHES, PROTOCOLS, external_mesh
     from dsq.methods import table_methods
     from dsq.metrics.iou import iou_dsqs_mesh
     from dsq.shape.primitive import primitives_from_json
     from dsq.tables import read_csv
 
-    samples = {r["sample_id"] for r in rows}
-    assert len(samples) == len(EXTERNAL_MESHES) * params["evaluate"]["external"]["views_per_mesh"]
-    assert all({r["method"] for r in rows if r["sample_id"] == s} == set(table_methods("external")) for s in samples)
-    r = next(x for x in rows if x["method"] == "dsqnet_vis")
-    mesh = external_mesh(r["mesh"].removeprefix("pybullet_data/")).apply_transform(np.array(json.loads(r["mesh_pose"])))
-    again = iou_dsqs_mesh(primitives_from_json(r["primitives"]), mesh, params["evaluate"]["iou_resolution"])
-    assert abs(again - r["iou"]) <= 0.02
-    summary = read_csv(tiny_repo / "reports/eval/external.csv")
-    assert summary[-1]["class"] == "all" and summary[-1]["count"] == len(samples)
+    ev = json.loads((tiny_repo / "reports/eval/metrics.json").read_text())
+    for protocol in PROTOCOLS:
+        mine = [r for r in rows if r["table"] == protocol]
+        samples = {r["sample_id"] for r in mine}
+        assert len(samples) == len(EXTERNAL_MESHES) * params["evaluate"]["external"]["views_per_mesh"]
+        assert all({r["method"] for r in mine if r["sample_id"] == s} == set(table_methods(protocol)) for s in samples)
+        r = next(x for x in mine if x["method"] == "dsqnet_vis")
+        mesh = external_mesh(r["mesh"].removeprefix("pybullet_data/")).copy().apply_transform(
+            np.array(json.loads(r["mesh_pose"])))
+        again = iou_dsqs_mesh(primitives_from_json(r["primitives"]), mesh, params["evaluate"]["iou_resolution"])
+        assert abs(again - r["iou"]) <= 0.02
+        summary = read_csv(tiny_repo / f"reports/eval/{protocol}.csv")
+        assert summary[-1]["class"] == "all" and summary[-1]["count"] == len(samples)
+        comparison = ev[protocol]["vs_best_naive"]
+        low, high = comparison["ci95"]
+        assert comparison["meshes"] == len(EXTERNAL_MESHES) and low <= comparison["difference_per_mesh"] <= high
+        ceiling = [x["iou"] for x in mine if x["method"] == "ceiling"]
+        assert all(0.0 < c <= 1.0 for c in ceiling)
 
 
 def test_report_matches_the_artifacts(tiny_repo: Path) -> None:

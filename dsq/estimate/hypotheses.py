@@ -14,7 +14,7 @@ the tube's centre line is moved away from the camera by one tube radius.
 :func:`refine_with_hypotheses` refines the network's union and, for every part whose points look
 like an arc, the union with that part replaced by its tube, all in one batch
 (:func:`dsq.estimate.visibility.refine_runs`). A part takes the tube only where that run's data terms
-(surface, free space, silhouette) come out lower than those of the network's run. The prior
+(surface, free space, silhouette, and the table where it is known) come out lower than those of the network's run. The prior
 is left out of this comparison because each run is anchored to its own start.
 """
 
@@ -25,6 +25,7 @@ from typing import Sequence
 
 import numpy as np
 
+from dsq.estimate.table import TablePlane
 from dsq.estimate.visibility import (
     REFINE_LR,
     REFINE_STEPS,
@@ -136,17 +137,19 @@ def tube_hypothesis(points: np.ndarray, viewpoint: np.ndarray, label: str | None
 def refine_with_hypotheses(points: np.ndarray, labels: np.ndarray, dsqs: Sequence[DSQ], viewpoint: np.ndarray,
                            steps: int = REFINE_STEPS, lr: float = REFINE_LR,
                            weights: VisibilityWeights = VisibilityWeights(),
-                           tubes: bool = True, evidence: ViewEvidence | None = None) -> list[DSQ]:
+                           tubes: bool = True, evidence: ViewEvidence | None = None,
+                           table: TablePlane | None = None) -> list[DSQ]:
     """Refine ``dsqs`` (one per label of ``labels`` (n,), in sorted label order, in the frame of
     ``points`` (n, 3)) against the view from ``viewpoint`` (3,), with a tube hypothesis tried for
     every part whose points cover an arc (``tubes=False``: the network's union alone, as
     :func:`dsq.estimate.visibility.refine_union`). ``evidence``: the view's
-    :func:`~dsq.estimate.visibility.view_evidence`, when the caller already has it. Labels and
-    scores are kept."""
+    :func:`~dsq.estimate.visibility.view_evidence`, when the caller already has it; else it is
+    built here, with the support plane ``table`` (same frame, None: unknown). Labels and scores
+    are kept."""
     dsqs = list(dsqs)
     if not dsqs:
         return []
-    evidence = view_evidence(points, viewpoint) if evidence is None else evidence
+    evidence = view_evidence(points, viewpoint, table=table) if evidence is None else evidence
     runs, replaced = [dsqs], []
     if tubes:
         for index, part in enumerate(np.unique(labels)):

@@ -3,10 +3,10 @@ the per-cloud context they run in.
 
 Each estimator takes a :class:`CloudEstimates` (one partial cloud, its viewpoint, the
 settings, the networks) and returns a union of DSQs in the cloud's frame. What several
-methods use — the segmentation, the view's evidence, another method's estimate (SDSFN under
-its refinements, DSQNet under ``dsqnet_vis``) — is a *step* of the context, computed once
-and timed once; a method's time (:meth:`CloudEstimates.seconds`) is its own plus that of
-every step it used, each counted once. Stage ``evaluate``, the external table and the grasp
+methods use — the segmentation, the view's evidence (with and without the table), another
+method's estimate (SDSFN under its refinements, DSQNet under ``dsqnet_vis``) — is a *step* of
+the context, computed once and timed once; a method's time (:meth:`CloudEstimates.seconds`) is
+its own plus that of every step it used, each counted once. Stage ``evaluate``, the external table and the grasp
 trials all run the methods through here, so a name means the same computation everywhere.
 
 Random draws: ``rng_for(seed, f"{stream}-{tag}", *key, …)``, with the stream (``evaluate``,
@@ -29,6 +29,7 @@ from dsq.data.resample import resample
 from dsq.estimate.hypotheses import refine_with_hypotheses
 from dsq.estimate.icp import icp_fit
 from dsq.estimate.optimisation import fit_by_optimisation, refine
+from dsq.estimate.table import TablePlane
 from dsq.estimate.visibility import ViewEvidence, fit_with_visibility, view_evidence
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
@@ -100,15 +101,18 @@ class EstimateSettings:
 
 class CloudEstimates:
     """The methods' estimates of one partial cloud ``points`` (n, 3), seen from ``viewpoint``
-    (3,) (None: unknown), each computed once on demand (:meth:`estimate`).
+    (3,) (None: unknown), resting on ``table`` (same frame; None: unknown), each computed once
+    on demand (:meth:`estimate`).
 
     ``recogniser``: a :class:`dsq.estimate.recognition.Recogniser` (None for methods that
     need no network); ``stream`` and ``key`` name the random draws (module docstring)."""
 
     def __init__(self, points: np.ndarray, viewpoint: np.ndarray | None, settings: EstimateSettings,
-                 recogniser: Any = None, stream: str = "estimate", key: Sequence[int | str] = ()) -> None:
+                 recogniser: Any = None, stream: str = "estimate", key: Sequence[int | str] = (),
+                 table: TablePlane | None = None) -> None:
         self.points = np.asarray(points, dtype=np.float64)
         self.viewpoint = None if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)
+        self.table = table
         self.settings, self.recogniser, self.stream, self.key = settings, recogniser, stream, tuple(key)
         self._values: dict[str, Any] = {}
         self._own: dict[str, float] = {}
@@ -162,11 +166,15 @@ class CloudEstimates:
         """Part label (n,) of every point, from the segmentation network."""
         return self.step("segmentation", lambda: self.recogniser.segment(self.points))
 
-    def evidence(self) -> ViewEvidence:
-        """The view's evidence (observed points, free space, silhouette)."""
+    def evidence(self, table: bool = True) -> ViewEvidence:
+        """The view's evidence (observed points, free space, silhouette, and the table where it
+        is known; ``table=False``: without the table, step ``evidence_no_table``)."""
         if self.viewpoint is None:
             raise ValueError("this method needs the viewpoint the cloud was seen from")
-        return self.step("evidence", lambda: view_evidence(self.points, self.viewpoint, seed=self.settings.seed))
+        plane = self.table if table else None
+        # Without a table both are the same evidence: one step, built once.
+        name = "evidence" if plane is self.table else "evidence_no_table"
+        return self.step(name, lambda: view_evidence(self.points, self.viewpoint, seed=self.settings.seed, table=plane))
 
     def estimate(self, method: str) -> list[DSQ]:
         """The DSQs of ``method`` (an ``estimate`` method of the registry)."""
@@ -215,6 +223,13 @@ def _dsqnet_vis(c: CloudEstimates) -> list[DSQ]:
     return c.recogniser.refine(c.points, labels, parts, c.viewpoint, vis.steps, vis.lr, evidence=evidence)
 
 
+def _dsqnet_vis_no_table(c: CloudEstimates) -> list[DSQ]:
+    """``dsqnet_vis`` with the table left out of the evidence: what the table adds."""
+    labels, parts, vis = c.labels(), c.estimate("dsqnet"), c.settings.visibility
+    evidence = c.evidence(table=False)
+    return c.recogniser.refine(c.points, labels, parts, c.viewpoint, vis.steps, vis.lr, evidence=evidence)
+
+
 def _icp(c: CloudEstimates) -> list[DSQ]:
     labels, s = c.labels(), c.settings.icp
     view = None if c.viewpoint is None else c.points.mean(axis=0) - c.viewpoint
@@ -237,6 +252,7 @@ ESTIMATORS: dict[str, Callable[[CloudEstimates], list[DSQ]]] = {
     "dsqnet": _dsqnet,
     "icp": _icp,
     "dsqnet_vis": _dsqnet_vis,
+    "dsqnet_vis_no_table": _dsqnet_vis_no_table,
     "sdsfn": _sdsfn,
     "optim": _optim,
     "sdsfn_refined": _sdsfn_refined,

@@ -8,7 +8,8 @@ mean radial distance (m) of its observed points.
 Given the viewpoint the cloud was seen from, the union is then refined by
 :func:`dsq.estimate.hypotheses.refine_with_hypotheses`: the observed points on the surface, and the space
 in front of them and around the silhouette left empty (``refine_steps`` Adam steps; 0 switches
-it off), with a bent-tube alternative tried for every part whose points cover an arc.
+it off), with a bent-tube alternative tried for every part whose points cover an arc; given the
+table the object rests on, the union is also held above it and brought down onto it.
 """
 
 from __future__ import annotations
@@ -23,6 +24,7 @@ from scipy.spatial import cKDTree
 
 from dsq.cloud.frames import apply_transform, invert_transform
 from dsq.data.samples import canonicalise
+from dsq.estimate.table import TablePlane
 from dsq.estimate.visibility import REFINE_LR, REFINE_STEPS
 from dsq.nets.device import select_device
 from dsq.nets.fit_loss import surface_radial_distance
@@ -119,17 +121,19 @@ class Recogniser:
         return dsqs
 
     def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray,
-               steps: int | None = None, lr: float | None = None, evidence: Any = None) -> list[DSQ]:
+               steps: int | None = None, lr: float | None = None, evidence: Any = None,
+               table: TablePlane | None = None) -> list[DSQ]:
         """``dsqs`` (one per label of ``labels`` (n,), sorted) refined against the view of
         ``points`` (n, 3) from ``viewpoint`` (3,); scores recomputed on each part's points.
         ``steps``, ``lr``: the refinement's (None: :attr:`refine_steps`, :attr:`refine_lr`);
         ``evidence``: the view's :func:`~dsq.estimate.visibility.view_evidence` when the caller
-        has it (None: built here from :attr:`seed`)."""
+        has it (None: built here from :attr:`seed` and ``table``, the
+        :class:`~dsq.estimate.table.TablePlane` the object rests on, same frame; None: unknown)."""
         from dsq.estimate.hypotheses import refine_with_hypotheses
         from dsq.estimate.visibility import view_evidence
 
         if evidence is None:
-            evidence = view_evidence(points, viewpoint, seed=self.seed)
+            evidence = view_evidence(points, viewpoint, seed=self.seed, table=table)
         refined = refine_with_hypotheses(points, labels, dsqs, viewpoint,
                                          self.refine_steps if steps is None else steps,
                                          self.refine_lr if lr is None else lr, tubes=self.tube_hypotheses,
@@ -138,15 +142,18 @@ class Recogniser:
             dsq.score = part_score(points[labels == part], dsq)
         return refined
 
-    def recognise(self, points: np.ndarray, viewpoint: np.ndarray | None = None) -> list[DSQ]:
+    def recognise(self, points: np.ndarray, viewpoint: np.ndarray | None = None,
+                  table: TablePlane | None = None) -> list[DSQ]:
         """The full-shape estimate of the object seen as ``points`` (n, 3), same frame; with
-        ``viewpoint`` (3,), where the sensor was in that frame, refined to agree with the view."""
+        ``viewpoint`` (3,), where the sensor was in that frame, refined to agree with the view,
+        and with ``table`` (a :class:`~dsq.estimate.table.TablePlane`, same frame) also to rest on
+        that plane. Without a viewpoint the table is not used (there is no refinement)."""
         points = np.asarray(points, dtype=np.float64)
         labels = self.segment(points)
         dsqs = self.fit_parts(points, labels)
         if viewpoint is None or self.refine_steps == 0:
             return dsqs
-        return self.refine(points, labels, dsqs, viewpoint)
+        return self.refine(points, labels, dsqs, viewpoint, table=table)
 
 
 def part_score(points: np.ndarray, dsq: DSQ) -> float:

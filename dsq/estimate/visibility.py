@@ -4,7 +4,8 @@ A depth view says where the object *is* (the observed points) and also where it 
 the space along every observed ray in front of its hit point, and the rays around the
 silhouette that saw only what lies behind the object. SDSFN and the optimisation baseline use
 the first kind of evidence only, which leaves the unseen side unbounded; this module adds the
-second kind. Four terms, each scale-free (distances divided by the cloud's RMS radius L):
+second kind. Four terms, and a fifth where the table the object rests on is known, each
+scale-free (distances divided by the cloud's RMS radius L):
 
 - **surface**: pseudo-Huber of the radial distance of every observed point to the nearest part;
 - **free space**: samples along the observed rays, from ``margin`` in front of each hit point
@@ -14,9 +15,12 @@ second kind. Four terms, each scale-free (distances divided by the cloud's RMS r
   deformed and posed), projected into the camera, must fall within a few pixels of an observed
   pixel: elsewhere the camera saw past the object. Mean of relu(gap − tolerance)², the gap
   taken in the image and scaled by depth to metres;
+- **table** (only with a support plane, :class:`dsq.estimate.table.TablePlane`): the object lies
+  above the plane and rests on it. Mean pseudo-Huber of how far the parts' surface points fall
+  below the plane, plus pseudo-Huber of the height of the union's lowest surface point;
 - **prior**: squared distance, in the network's normalised output space, to the start.
 
-:func:`refine_union` descends on all four with Adam, all parts of a union at once
+:func:`refine_union` descends on all of them with Adam, all parts of a union at once
 (:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.estimate.hypotheses`);
 :func:`fit_with_visibility` is the optimisation baseline (several starts, one batch) with the
 visibility terms added. Everything is deterministic: the samples are drawn by a generator
@@ -34,6 +38,7 @@ from scipy.spatial import cKDTree
 
 from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
 from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
+from dsq.estimate.table import TablePlane
 from dsq.nets.sdsfn import decode, encode
 from dsq.seeding import rng_for
 from dsq.shape.deformation import deform, undeform
@@ -49,6 +54,8 @@ __all__ = [
     "surface_grid",
     "silhouette_gap",
     "visibility_terms",
+    "table_term",
+    "canonical_plane",
     "REFINE_STEPS",
     "REFINE_LR",
     "refine_runs",
@@ -75,12 +82,14 @@ _HUBER = 0.02
 
 @dataclass(frozen=True)
 class VisibilityWeights:
-    """Weights of the four terms (0 switches a term off)."""
+    """Weights of the terms (0 switches a term off; ``table`` counts only where the evidence
+    has a table)."""
 
     surface: float = 1.0
     free: float = 1.0
     silhouette: float = 1.0
     prior: float = 0.3
+    table: float = 1.0
 
 
 @dataclass
@@ -91,8 +100,9 @@ class ViewEvidence:
     points; ``camera`` (3,) the viewpoint and ``axes`` (3, 3) the rows of the camera frame
     (z along the view); ``image`` (p, 2) every observed point's image position (x/z, y/z) and
     ``tolerance`` how far from them (same units) a projection may fall; ``frame`` (4, 4)
-    canonical-from-input transform; ``scale`` the RMS radius L (m) of the cloud. Everything in
-    the canonical frame.
+    canonical-from-input transform; ``scale`` the RMS radius L (m) of the cloud; ``table``
+    the support plane n·x + d = 0 as its unit normal n (3,) and offset d (m), or None when it
+    is unknown. Everything in the canonical frame.
     """
 
     observed: torch.Tensor
@@ -104,6 +114,7 @@ class ViewEvidence:
     frame: np.ndarray
     scale: float
     counts: dict[str, int] = field(default_factory=dict)
+    table: tuple[torch.Tensor, float] | None = None
     _tree: cKDTree | None = None
 
     @property
@@ -124,13 +135,16 @@ def _camera_axes(direction: np.ndarray) -> np.ndarray:
 
 
 def view_evidence(points: np.ndarray, viewpoint: np.ndarray, observed: int = 192, rays: int = 64,
-                  depths: int = 5, margin: float = FREE_MARGIN, seed: int = 0) -> ViewEvidence:
+                  depths: int = 5, margin: float = FREE_MARGIN, seed: int = 0,
+                  table: TablePlane | None = None) -> ViewEvidence:
     """The evidence of one view of ``points`` (n, 3) seen from ``viewpoint`` (3,), same frame.
 
     ``observed`` surface points and ``rays`` free-space rays are drawn from the cloud, with
     ``depths`` free-space samples per ray from ``margin`` in front of the hit point over the
     object's size (the cloud's largest extent). The draws come from ``rng_for(seed)``: the
-    evidence of a cloud depends on the cloud and the seed alone.
+    evidence of a cloud depends on the cloud and the seed alone. ``table``: the plane the
+    object rests on, same frame (checked by the caller, :func:`dsq.estimate.table.check_table`);
+    it adds the table term. The draws do not depend on it.
     """
     points = np.asarray(points, dtype=np.float64)
     viewpoint = check_viewpoint(points, viewpoint)
@@ -161,7 +175,17 @@ def view_evidence(points: np.ndarray, viewpoint: np.ndarray, observed: int = 192
     evidence = ViewEvidence(tensor(apply_transform(frame, obs)), tensor(apply_transform(frame, free.reshape(-1, 3))),
                             tensor(camera), tensor(axes), image, SILHOUETTE_TOLERANCE * pixel, frame, scale)
     evidence.counts = {"observed": len(obs), "free": len(pick) * depths, "image": len(image)}
+    if table is not None:
+        normal, offset = canonical_plane(table, frame)
+        evidence.table = (tensor(normal), offset)
     return evidence
+
+
+def canonical_plane(table: TablePlane, frame: np.ndarray) -> tuple[np.ndarray, float]:
+    """The unit normal (3,) and offset of ``table`` in the frame x' = R x + t of ``frame`` (4, 4):
+    n' = R n and d' = d − n'·t, so that n'·x' + d' = n·x + d (a rotation keeps n unit)."""
+    normal = frame[:3, :3] @ table.normal
+    return normal, float(table.offset - normal @ frame[:3, 3])
 
 
 #: The superquadric angles of the silhouette term's surface points: 12 latitudes × 24 longitudes.
@@ -212,14 +236,15 @@ def union_signed_distance(points: torch.Tensor, params: torch.Tensor, pose: torc
 
 def _pseudo_huber(x: torch.Tensor) -> torch.Tensor:
     """c² (sqrt(1 + (x/c)²) − 1), c = :data:`_HUBER`: quadratic near 0, linear beyond c, so a
-    term far from satisfied does not swamp the others (all three use it, on the same scale)."""
+    term far from satisfied does not swamp the others (every data term uses it, on the same scale)."""
     return _HUBER**2 * (torch.sqrt(1.0 + (x / _HUBER).pow(2)) - 1.0)
 
 
 def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvidence
                      ) -> dict[str, torch.Tensor]:
-    """The surface, free-space and silhouette terms (each (R,)) of unions params (R, K, 8),
-    poses (R, K, 4, 4) given in the evidence's canonical frame."""
+    """The surface, free-space, silhouette and table terms (each (R,)) of unions params
+    (R, K, 8), poses (R, K, 4, 4) given in the evidence's canonical frame; the table term is 0
+    where the evidence has no table."""
     L = evidence.scale
     runs, parts = params.shape[:2]
     u, _ = undeform(to_canonical(evidence.observed.expand(runs * parts, -1, -1), pose.reshape(-1, 4, 4)),
@@ -229,7 +254,23 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
     free = _pseudo_huber(torch.relu(-union_signed_distance(evidence.free, params, pose) / L)).mean(-1)
     outline = surface_grid(params.reshape(-1, 8), pose.reshape(-1, 4, 4)).reshape(runs, -1, 3)
     silhouette = _pseudo_huber(silhouette_gap(outline, evidence) / L).mean(-1)
-    return {"surface": surface, "free": free, "silhouette": silhouette}
+    table = torch.zeros_like(surface) if evidence.table is None else table_term(outline, evidence)
+    return {"surface": surface, "free": free, "silhouette": silhouette, "table": table}
+
+
+def table_term(outline: torch.Tensor, evidence: ViewEvidence) -> torch.Tensor:
+    """The table term (R,) of the surface points ``outline`` (R, M, 3) of R unions (every
+    part's :func:`surface_grid`, canonical frame) on the evidence's table: the mean
+    pseudo-Huber of how far they lie below the plane (the object is above it) plus the
+    pseudo-Huber of the lowest one's height (it rests on it). The exact minimum: its gradient
+    reaches only the lowest point, which is the one that should touch."""
+    if evidence.table is None:
+        raise ValueError("table_term: the evidence has no table")
+    normal, offset = evidence.table
+    height = (outline @ normal.to(outline.dtype) + offset) / evidence.scale  # (R, M)
+    above = _pseudo_huber(torch.relu(-height)).mean(-1)
+    resting = _pseudo_huber(height.min(dim=-1).values)
+    return above + resting
 
 
 @torch.enable_grad()  # callers may run inference under no_grad
@@ -247,6 +288,8 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
         prior = (r - raw0).pow(2).mean(dim=(1, 2))
         data = (weights.surface * terms["surface"] + weights.free * terms["free"]
                 + weights.silhouette * terms["silhouette"])
+        if evidence.table is not None:  # without one the sum is the three terms', bit for bit
+            data = data + weights.table * terms["table"]
         return data + weights.prior * prior, data, params, pose
 
     # Adam (Kingma & Ba 2015, torch's defaults) written out on the one tensor: constructing
@@ -280,8 +323,8 @@ def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: 
                 weights: VisibilityWeights = VisibilityWeights()) -> tuple[list[list[DSQ]], np.ndarray]:
     """Refine R alternative unions of the same K parts (in the input frame of the cloud behind
     ``evidence``) in one batch, each anchored by the prior to its own start. Returns the refined
-    unions and their final data terms (R,): the weighted surface, free-space and silhouette
-    terms without the prior, comparable across runs."""
+    unions and their final data terms (R,): the weighted surface, free-space, silhouette and
+    (with a table) table terms without the prior, comparable across runs."""
     if not unions or not unions[0]:
         return [[] for _ in unions], np.zeros(len(unions))
     parts = len(unions[0])
@@ -302,7 +345,7 @@ def refine_union(dsqs: Sequence[DSQ], evidence: ViewEvidence, steps: int = REFIN
                  lr: float = REFINE_LR,
                  weights: VisibilityWeights = VisibilityWeights()) -> list[DSQ]:
     """``dsqs`` (in the input frame of the cloud behind ``evidence``) after ``steps`` Adam steps
-    on the four visibility-consistent terms, all parts together; labels and scores are kept."""
+    on the visibility-consistent terms, all parts together; labels and scores are kept."""
     if not dsqs:
         return []
     return refine_runs([dsqs], evidence, steps, lr, weights)[0][0]

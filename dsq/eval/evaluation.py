@@ -1,10 +1,11 @@
 """Stage ``evaluate``: every method on the same test samples, scored by voxel IoU against the
-ground-truth mesh (the thesis's Tables 4.1 and 4.2, and the external meshes' table).
+ground-truth mesh (the thesis's Tables 4.1 and 4.2, and the out-of-distribution tables).
 
 The methods and their tables come from the registry (:mod:`dsq.methods`), their estimators
 from :mod:`dsq.estimate.methods`: Table 4.1 covers the samples of the six primitive classes,
-Table 4.2 those of all twelve, the external table the meshes no one here made
-(:mod:`dsq.eval.external`). The visibility methods see the view from its stored camera
+Table 4.2 those of all twelve, the out-of-distribution tables (free pose, tabletop) the meshes
+no one here made (:mod:`dsq.eval.external`), with the table plane known to every method on
+the tabletop. The visibility methods see the view from its stored camera
 position (``EvalSample.camera``). A method's time is its own plus that of what it builds on
 (SDSFN under its refinements, the segmentation under DSQNet and ICP, the view's evidence).
 
@@ -32,7 +33,7 @@ from dsq.config import Field, validate
 from dsq.estimate.methods import BATCHED, CloudEstimates, EstimateSettings, estimate_batch
 from dsq.estimate.optimisation import fitting_loss_cm2
 from dsq.eval.samples import EvalSample
-from dsq.methods import METHODS, table_methods
+from dsq.methods import METHODS, OOD_TABLES, table_methods
 from dsq.metrics.iou import iou_dsqs_mesh
 from dsq.objects.primitives import FAMILIES
 from dsq.shape.primitive import DSQ, primitives_to_json
@@ -46,7 +47,8 @@ FIELDS: list[Field] = params_schema.EVALUATE
 
 @dataclass(frozen=True)
 class ExternalSettings:
-    """The external table: ``views_per_mesh`` rendered views of each external mesh."""
+    """The out-of-distribution tables: ``views_per_mesh`` views of each external mesh
+    (:data:`dsq.eval.external.EXTERNAL_MESHES`) per protocol."""
 
     views_per_mesh: int
 
@@ -151,28 +153,34 @@ def _sample_job(job: tuple[EvalSample, EvaluateSettings, str]) -> list[Row]:
 
 
 def _external_job(job: tuple[Any, EvaluateSettings]) -> list[Row]:
-    """Every method of the external table on one external sample (:mod:`dsq.eval.external`)."""
+    """Every method of the sample's out-of-distribution table on one external sample
+    (:mod:`dsq.eval.external`): the estimators, the naive completions and the ceiling, the
+    table plane given to all of them where the protocol has one."""
+    from dsq.eval.ceiling import ceiling_iou
     from dsq.eval.external import NAIVE_SHAPES
     from dsq.metrics.iou import iou_meshes
 
     sample, settings = job
-    context = _context(sample, settings)
+    context = CloudEstimates(sample.points, sample.camera, settings.estimate, _STATE.get("recogniser"), "evaluate",
+                             (sample.sample_id,), table=sample.table)
     res = settings.iou_resolution
     rows: list[Row] = []
-    for method in table_methods("external"):
-        if METHODS[method].kind == "points":  # a naive completion: a mesh, scored as one
-            start = time.perf_counter()
-            shape = NAIVE_SHAPES[method](sample.points)
-            seconds, dsqs = time.perf_counter() - start, []
-            iou = iou_meshes(shape, sample.mesh, res)
+    for method in table_methods(sample.protocol):
+        dsqs: list[DSQ] = []
+        start = time.perf_counter()
+        if method == "ceiling":
+            iou = ceiling_iou(sample.mesh, sample.camera_pose, sample.intrinsics, sample.pixels, sample.depth, res,
+                              sample.table)
+            seconds = time.perf_counter() - start
+        elif METHODS[method].kind == "points":  # a naive completion: a mesh, scored as one
+            shape = NAIVE_SHAPES[method](sample.points, sample.table)
+            seconds = time.perf_counter() - start
+            iou = iou_meshes(shape, sample.mesh, res) if shape is not None else 0.0
         else:
-            if method in BATCHED:
-                dsqs = context.step(method, lambda m=method: estimate_batch(m, [context])[0])
-            else:
-                dsqs = context.estimate(method)
+            dsqs = context.estimate(method)
             seconds = context.seconds(method)
             iou = iou_dsqs_mesh(dsqs, sample.mesh, res) if dsqs else 0.0
-        rows.append(Row(sample.sample_id, sample.name, sample.name, sample.view, method, "external",
+        rows.append(Row(sample.sample_id, sample.name, sample.name, sample.view, method, sample.protocol,
                         primitives_to_json(dsqs), f"pybullet_data/{sample.name}", float(iou), 1000.0 * seconds,
                         _loss(context, dsqs), len(dsqs), json.dumps(np.round(sample.pose, 9).tolist())))
     return rows
@@ -223,12 +231,12 @@ def run_methods(samples: list[EvalSample], settings: EvaluateSettings, backend: 
 def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Path, models_dir: Path, out_dir: Path,
                        root: Path = Path("."), progress: bool = False) -> dict[str, Any]:
     """Run stage ``evaluate``: write ``out_dir``/{predictions.parquet, primitives.csv,
-    objects.csv, external.csv, metrics.json} and return the metrics (the figures are the
+    objects.csv, free_pose.csv, tabletop.csv, metrics.json} and return the metrics (the figures are the
     report stage's)."""
     from dsq.atomic import claim_results_dir, open_results_dir, write_json
     from dsq.environment import run_record
     from dsq.eval import tables
-    from dsq.eval.external import external_samples
+    from dsq.eval.external import EXTERNAL_MESHES, external_samples
     from dsq.eval.samples import test_samples
     from dsq.nets.model_file import load_payload
     from dsq.render.settings import RenderSettings
@@ -243,22 +251,27 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
     started = time.perf_counter()
     samples = test_samples(objects_dir, views_dir, settings.seed, settings.views_per_object)
-    external = external_samples(settings.seed, settings.external.views_per_mesh, render)
+    names = EXTERNAL_MESHES
+    external = external_samples(settings.seed, settings.external.views_per_mesh, render, names)
     rows = [r.as_dict() for r in run_methods(samples, settings, backend, models_dir, root, "cpu", progress, external)]
     methods_seconds = time.perf_counter() - started
 
     summaries = {
         "primitives": tables.summarise(rows, "primitives", [c for c in settings.classes if c in FAMILIES]),
         "objects": tables.summarise(rows, "objects", list(settings.classes)),
-        "external": tables.summarise(rows, "external", sorted({s.name for s in external})),
+        **{table: tables.summarise(rows, table, list(names)) for table in OOD_TABLES},
     }
     open_results_dir(out_dir)
     tables.write_predictions(rows, out_dir / "predictions.parquet")
     for name, summary in summaries.items():
         if summary:
             write_csv(summary, out_dir / f"{name}.csv")
+    head = tables.headline(summaries)
+    for table in OOD_TABLES:
+        if table in head:
+            head[table]["vs_best_naive"] = tables.naive_comparison(rows, table, settings.seed)
     metrics = {
-        **tables.headline(summaries),
+        **head,
         "external_samples": len(external),
         "methods_seconds": methods_seconds,
         "samples": len(samples),

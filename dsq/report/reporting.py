@@ -21,9 +21,10 @@ from dsq.atomic import (
 )
 from dsq.config import validate
 from dsq.errors import DsqError
-from dsq.methods import TABLE_TITLES, table_methods
+from dsq.methods import OOD_TABLES, TABLE_TITLES, table_methods
 from dsq.methods import label as _label
 from dsq.report.grasp_report import grasp_section
+from dsq.report.ood import ood_section
 from dsq.report.thesis import load_thesis, thesis_mean, thesis_value
 from dsq.tables import read_csv, read_rows
 
@@ -107,24 +108,6 @@ def _timing(summaries: dict[str, list[dict[str, Any]]], hardware: str, workers: 
     lines.append(f"Measured on {hardware}, {workers} worker process(es) with one torch thread each, all running "
                  "at once; the optimisation's time is its batch's time divided by the batch size.")
     return "\n".join(lines)
-
-
-def _external_section(rows: list[dict[str, Any]], ev: dict[str, Any]) -> str:
-    """The out-of-distribution table, with what it says against the naive completions."""
-    if not rows:
-        return ""
-    overall = rows[-1]
-    ours, hull = overall["dsqnet_vis_iou_mean"], overall["hull_iou_mean"]
-    verdict = ("above" if ours - hull > 0.005 else "below" if ours - hull < -0.005 else "level with")
-    return f"""## Objects no one here made
-
-{overall['count']} samples of {len(rows) - 1} watertight meshes that pybullet ships (`dsq/eval/external.py`), each
-scaled to 8–18 cm, turned to a seeded random orientation and seen in one noisy view of the project's
-camera. The naive completions use the visible points alone.
-
-{_table(rows, 'external', {}, ())}
-
-DSQNet + visibility is {verdict} the visible points' convex hull ({ours:.3f} against {hull:.3f}, {ours - hull:+.3f})."""
 
 
 #: Differences of mean IoU smaller than this are reported as level (a tenth of a typical
@@ -224,14 +207,14 @@ def _environment_section(ev: dict[str, Any], grasp: dict[str, Any]) -> str:
 def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
-    objects.csv, external.csv}``, ``grasp/{metrics.json, *.csv}``) and the thesis's figures."""
+    objects.csv, free_pose.csv, tabletop.csv}``, ``grasp/{metrics.json, *.csv}``) and the thesis's figures."""
     validate(params, params_schema.REPORT)
     thesis = load_thesis(thesis_path)
     seg = _json(reports / "train" / "seg_metrics.json")
     fit = _json(reports / "train" / "fit_metrics.json")
     ev = _json(reports / "eval" / "metrics.json")
     summaries = {t: _csv(reports / "eval" / f"{t}.csv") for t in ("primitives", "objects")}
-    external = _csv(reports / "eval" / "external.csv") if (reports / "eval" / "external.csv").is_file() else []
+    ood = {t: _csv(reports / "eval" / f"{t}.csv") for t in OOD_TABLES if (reports / "eval" / f"{t}.csv").is_file()}
     prim, obj = ev["primitives"], ev["objects"]
     p_iou, o_iou = prim["iou_mean"], obj["iou_mean"]
     refine_delta = p_iou["sdsfn_refined"] - p_iou["sdsfn"]
@@ -316,7 +299,7 @@ Beside the thesis (Δ = ours − thesis; ✓ where ours is at least the thesis's
 {_difference_table(summaries['objects'], 'objects', thesis, (('dsqnet', 'dsqnet'), ('dsqnet_vis', 'dsqnet'),
                                                               ('icp', 'icp')))}
 
-{_external_section(external, ev)}
+{ood_section(ood, ev)}
 
 ## Timing
 

@@ -27,6 +27,7 @@ from dsq import params_schema
 from dsq.atomic import path_inside
 from dsq.config import Field, validate
 from dsq.estimate.methods import ESTIMATORS, CloudEstimates, EstimateSettings
+from dsq.estimate.table import TablePlane
 from dsq.methods import HEADLINE, METHODS, table_methods
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
@@ -134,7 +135,9 @@ def _estimator(method: str, settings: EstimateSettings) -> Any:
     def estimate(points: np.ndarray, table_point: np.ndarray, table_normal: np.ndarray,
                  viewpoint: np.ndarray) -> list:
         recogniser = _recogniser() if needs_networks else None
-        return CloudEstimates(points, viewpoint, settings, recogniser, "grasp").estimate(method)
+        normal = np.asarray(table_normal, dtype=np.float64)
+        table = TablePlane(normal, -float(normal @ np.asarray(table_point, dtype=np.float64)))
+        return CloudEstimates(points, viewpoint, settings, recogniser, "grasp", table=table).estimate(method)
 
     return estimate
 

@@ -1,0 +1,125 @@
+"""The support plane an object rests on: n·x + d = 0, n unit and pointing up, in the cloud's frame.
+
+The plane bounds the object from below and touches its lowest point, which is evidence for the
+unseen underside (:mod:`dsq.estimate.visibility`). numpy only, so the command line can refuse a
+bad ``--table`` before torch is imported.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+import numpy as np
+
+from dsq.errors import DsqError
+
+__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "parse_table"]
+
+
+class TablePlaneError(DsqError):
+    """A support plane that is malformed or contradicts the cloud or the viewpoint; one line."""
+
+
+#: How far (m) a point may lie below the table before it counts as under it: a few standard
+#: deviations of the sensor's depth noise (1.3 mm at 0.6 m, docs/rendering.md) plus the error
+#: of a fitted plane.
+TABLE_TOLERANCE = 0.005
+#: The largest fraction of the points that may lie under the table (outliers the filter kept,
+#: specks of the table itself); more and the plane cuts through the object.
+MAX_BELOW_FRACTION = 0.02
+
+
+@dataclass(frozen=True, eq=False)
+class TablePlane:
+    """The plane n·x + d = 0: ``normal`` n (3,) unit, pointing up (towards the camera), and
+    ``offset`` d (m). A normal that is not unit is normalised, with the offset, on construction."""
+
+    normal: np.ndarray
+    offset: float
+
+    def __post_init__(self) -> None:
+        normal = np.asarray(self.normal, dtype=np.float64)
+        offset = float(self.offset)
+        if normal.shape != (3,) or not np.all(np.isfinite(normal)) or not np.isfinite(offset):
+            raise TablePlaneError(f"table plane must be four finite numbers a,b,c,d, got "
+                                  f"{np.asarray(self.normal).tolist()!r}, {self.offset!r}")
+        # The largest component first: the norm of 1e300 would overflow.
+        size = float(np.abs(normal).max())
+        length = size * float(np.linalg.norm(normal / size)) if size > 0 else 0.0
+        if length < 1e-9:
+            raise TablePlaneError(f"table plane's normal a,b,c must not be zero, got {_abcd(normal, offset)}")
+        normal, offset = normal / length, offset / length
+        if not np.isfinite(offset):
+            raise TablePlaneError(f"table plane is too far from the origin, got {_abcd(normal, offset)}")
+        normal.setflags(write=False)
+        object.__setattr__(self, "normal", normal)
+        object.__setattr__(self, "offset", offset)
+
+    def height(self, points: np.ndarray) -> np.ndarray:
+        """Signed heights (n,) n·x + d of ``points`` (n, 3) above the plane (m, negative below)."""
+        return np.asarray(points, dtype=np.float64) @ self.normal + self.offset
+
+    def as_array(self) -> np.ndarray:
+        """(a, b, c, d) (4,): the unit normal and the offset."""
+        return np.append(self.normal, self.offset)
+
+    @property
+    def point(self) -> np.ndarray:
+        """The point of the plane nearest the origin, −d·n (3,)."""
+        return -self.offset * self.normal
+
+    @classmethod
+    def from_array(cls, values: np.ndarray) -> "TablePlane":
+        """The plane a·x + b·y + c·z + d = 0 of ``values`` (4,), divided by |(a, b, c)|."""
+        values = np.asarray(values, dtype=np.float64)
+        if values.shape != (4,) or not np.all(np.isfinite(values)):
+            raise TablePlaneError(f"table plane must be four finite numbers a,b,c,d, got {values.tolist()!r}")
+        return cls(values[:3], float(values[3]))
+
+    @classmethod
+    def from_normal(cls, normal: np.ndarray, points: np.ndarray) -> "TablePlane":
+        """The plane with upward ``normal`` (3,) through the lowest of ``points`` (n, 3) along it."""
+        plane = cls(np.asarray(normal, dtype=np.float64), 0.0)
+        return cls(plane.normal, -float((np.asarray(points, dtype=np.float64) @ plane.normal).min()))
+
+
+def check_table(plane: TablePlane, points: np.ndarray, viewpoint: np.ndarray | None = None,
+                tolerance: float = TABLE_TOLERANCE) -> TablePlane:
+    """``plane`` if the object seen as ``points`` (n, 3) can rest on it, seen from ``viewpoint``
+    (3,) (None: unknown); :class:`TablePlaneError` otherwise.
+
+    Refused: the viewpoint is not above the plane (the normal points away from the camera, or
+    the camera is under the table), or more than :data:`MAX_BELOW_FRACTION` of the points lie
+    more than ``tolerance`` (m) below it (it cuts through the object).
+    """
+    # The viewpoint first: a plane given with its sign flipped also has the points under it,
+    # and "faces away" names that mistake.
+    if viewpoint is not None:
+        above = float(plane.height(np.asarray(viewpoint, dtype=np.float64)[None])[0])
+        if above <= 0.0:
+            raise TablePlaneError(f"table plane {_abcd(plane.normal, plane.offset)} faces away from the viewpoint "
+                                  f"(which is {1000 * -above:.0f} mm below it): the camera must be above the table, "
+                                  "n pointing up towards it")
+    below = float(np.mean(plane.height(points) < -tolerance))
+    if below > MAX_BELOW_FRACTION:
+        raise TablePlaneError(f"table plane {_abcd(plane.normal, plane.offset)} cuts through the cloud: "
+                              f"{100 * below:.0f}% of its points lie more than {1000 * tolerance:g} mm below it "
+                              "(n·x + d = 0 in the cloud's frame, n pointing up, metres)")
+    return plane
+
+
+def parse_table(text: str) -> TablePlane:
+    """``--table "a,b,c,d"`` → the plane a·x + b·y + c·z + d = 0; :class:`TablePlaneError` otherwise."""
+    try:
+        values = np.array([float(v) for v in text.split(",")], dtype=np.float64)
+    except ValueError:
+        raise TablePlaneError(f"--table must be four numbers a,b,c,d (n·x + d = 0), got {text!r}") from None
+    if values.shape != (4,) or not np.all(np.isfinite(values)):
+        raise TablePlaneError(f"--table must be four finite numbers a,b,c,d (n·x + d = 0), got {text!r}")
+    if np.abs(values[:3]).max() < 1e-9:
+        raise TablePlaneError(f"--table's normal a,b,c must not be zero, got {text!r}")
+    return TablePlane.from_array(values)
+
+
+def _abcd(normal: np.ndarray, offset: float) -> str:
+    return ",".join(f"{x:.3g}" for x in (*normal, offset))
