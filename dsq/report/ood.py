@@ -12,7 +12,7 @@ from typing import Any
 from dsq.methods import HEADLINE, METHODS, OOD_TABLES, TABLE_TITLES, table_methods
 from dsq.methods import label as _label
 
-__all__ = ["LEVERS", "ablation_table", "ood_section"]
+__all__ = ["LEVERS", "ablation_table", "ood_section", "ood_summary"]
 
 #: The levers one evaluation measures, each as (lever, {table: (without, with)}): the same
 #: samples scored with and without it. A table a lever does not apply to is left out.
@@ -100,3 +100,19 @@ in-distribution cost; – where the lever does not apply: there is no table in t
 
 {ablation_table(ev)}""")
     return "\n\n".join(parts)
+
+
+def ood_summary(ev: dict[str, Any]) -> str:
+    """The Summary bullet of the out-of-distribution tables (with its line break), or "" when
+    they did not run."""
+    clauses = []
+    for table in OOD_TABLES:
+        c = ev.get(table, {}).get("vs_best_naive", {})
+        if c:
+            low, high = c["ci95"]
+            clauses.append(f"{TABLE_TITLES[table].split(' — ')[1].capitalize()}: {_label(c['method'])} **{c['iou']:.3f}** against "
+                           f"{c['best_naive_iou']:.3f} for {_label(c['best_naive'])} ({c['difference']:+.3f}, paired "
+                           f"95 % interval [{low:+.3f}, {high:+.3f}]), {c['of_ceiling']:.0%} of the carved-hull ceiling")
+    if not clauses:
+        return ""
+    return "- **Objects no one here made.** " + "; ".join(clauses) + ".\n"

@@ -24,7 +24,7 @@ from dsq.errors import DsqError
 from dsq.methods import OOD_TABLES, TABLE_TITLES, table_methods
 from dsq.methods import label as _label
 from dsq.report.grasp_report import grasp_section
-from dsq.report.ood import ood_section
+from dsq.report.ood import ood_section, ood_summary
 from dsq.report.thesis import load_thesis, thesis_mean, thesis_value
 from dsq.tables import read_csv, read_rows
 
@@ -245,7 +245,7 @@ IoU here can be recomputed. Hardware: {ev['hardware']}.
   **{o_iou['dsqnet']:.3f}** against **{o_iou['icp']:.3f}** for multi-start ICP against a
   primitive library on the same segments, a margin of {obj['dsqnet_minus_icp']:+.3f}, on
   {obj['count']} samples.
-- **Beside the thesis.** Table 4.1: {_beside_thesis(p_iou, thesis, 'primitives', (('sdsfn', 'sdsfn'),
+{ood_summary(ev)}- **Beside the thesis.** Table 4.1: {_beside_thesis(p_iou, thesis, 'primitives', (('sdsfn', 'sdsfn'),
   ('sdsfn_vis', 'sdsfn'), ('optim', 'optim')))} Table 4.2: {_beside_thesis(o_iou, thesis, 'objects',
   (('dsqnet', 'dsqnet'), ('dsqnet_vis', 'dsqnet'), ('icp', 'icp')))}
 
