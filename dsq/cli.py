@@ -1,7 +1,9 @@
 """Command line (DESIGN.md §6):
 
-- ``python -m dsq recognise CLOUD [--out shapes.json] [--mesh out.ply] [--png out.png] [--table a,b,c,d]``
-- ``python -m dsq grasp CLOUD [--out grasps.json] [--table a,b,c,d | --table-normal x,y,z]``
+- ``python -m dsq recognise CLOUD [CLOUD ...] [--out shapes.json] [--mesh out.ply] [--png out.png] [--table a,b,c,d]``
+- ``python -m dsq grasp CLOUD [CLOUD ...] [--out grasps.json] [--table a,b,c,d | --table-normal x,y,z]``
+- ``python -m dsq scene DEPTH --intrinsics K [--camera-pose T] [--out scene.json] [--png …] [--mesh …]``
+  (docs/scene.md)
 
 CLOUD is a PLY, PCD, XYZ or NPY point cloud of one object (any frame, metres). ``recognise``
 writes (``--out``, ``--mesh``, ``--png``: all of them or none), then prints, the DSQ JSON
@@ -12,6 +14,16 @@ frame, n pointing up, metres): the estimate is held above it and brought down on
 plane with that normal through the cloud's lowest point (used in the refinement only where the
 viewpoint is above it). Bad input gets one line on stderr and exit status 2.
 
+With several clouds the models load once and every cloud is checked before any is estimated;
+the options apply to each (one sensor, one frame; a PCD's ``VIEWPOINT`` is read per file).
+``--out``, ``--mesh`` and ``--png`` then name folders (one may serve all three): each holds
+``<name>.json``, ``<name>.ply`` (meshes are PLY there) and ``<name>.png`` per cloud, named
+after the cloud's file, so the names must differ; a folder must be new, empty or written by
+an earlier run of the same command, and is replaced whole once every output is made. stdout
+is a JSON object of the clouds' results keyed by their paths. The shared steps
+(:func:`check_for_recognise`, :func:`check_for_grasp`, :func:`estimate`, :func:`plan`) are
+what :mod:`dsq.api` runs too.
+
 Arguments, output paths, the cloud and the model files are checked before torch is imported,
 so a mistake is reported at once. A reader that closes stdout early (``| head``) is not an
 error: the files are written before anything is printed.
@@ -20,39 +32,54 @@ error: the files are written before anything is printed.
 from __future__ import annotations
 
 import argparse
+import contextlib
 import json
 import os
 import sys
+import tempfile
+from collections.abc import Callable
+from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
-from dsq.cloud.io import check_points, pcd_viewpoint, prepare_cloud, read_cloud
+from dsq.atomic import MARKER, atomic_dir, check_output_dir, check_plain_name, lock_output
+from dsq.cloud.io import PreparedCloud, check_points, pcd_viewpoint, prepare_cloud, read_cloud
 from dsq.errors import DsqError
 from dsq.estimate.table import TablePlane, TablePlaneError, check_table, parse_table
-from dsq.outputs import OutputSet
+from dsq.outputs import OutputPathError, OutputSet, Writer
 from dsq.seeding import rng_for
+
+if TYPE_CHECKING:  # torch and the planner's libraries load only on the paths that use them
+    from dsq.estimate.recognition import Recogniser
+    from dsq.grasp.planner import Grasp
+    from dsq.shape.primitive import DSQ
 
 
 class UsageError(DsqError):
     """A command-line value that cannot be used (one line naming the option)."""
 
 
+#: Mesh formats by suffix; the first is the one written into a folder (several clouds).
 MESH_SUFFIXES = (".ply", ".stl", ".obj", ".off", ".glb")
+CLOUDS_HELP = ("point cloud file (.ply, .pcd, .xyz, .npy), metres, one object each; with several, the models load "
+               "once and --out, --mesh, --png name folders of <name>.json, .ply, .png")
 
 
 def _parser() -> argparse.ArgumentParser:
     parser = argparse.ArgumentParser(prog="python -m dsq", description="Deformable-superquadric shape recognition.")
     sub = parser.add_subparsers(dest="command", required=True)
     rec = sub.add_parser("recognise", help="estimate the full shape of one object as DSQs")
-    rec.add_argument("cloud", type=Path, help="point cloud file (.ply, .pcd, .xyz, .npy), metres")
-    rec.add_argument("--out", type=Path, help="write the DSQ JSON here")
-    rec.add_argument("--mesh", type=Path, help=f"write the union of the DSQs as a mesh ({', '.join(MESH_SUFFIXES)})")
-    rec.add_argument("--png", type=Path, help="write a picture of the cloud over the fitted shapes (.png)")
+    rec.add_argument("clouds", metavar="CLOUD", type=Path, nargs="+", help=CLOUDS_HELP)
+    rec.add_argument("--out", type=Path, help="write the DSQ JSON here (several clouds: a folder)")
+    rec.add_argument("--mesh", type=Path, help=f"write the union of the DSQs as a mesh ({', '.join(MESH_SUFFIXES)}; "
+                                               "several clouds: a folder of PLY files)")
+    rec.add_argument("--png", type=Path, help="write a picture of the cloud over the fitted shapes (.png; several "
+                                              "clouds: a folder)")
     grasp = sub.add_parser("grasp", help="ranked antipodal grasps for one object on a table")
-    grasp.add_argument("cloud", type=Path, help="point cloud file (.ply, .pcd, .xyz, .npy), metres")
-    grasp.add_argument("--out", type=Path, help="write the grasps JSON here")
+    grasp.add_argument("clouds", metavar="CLOUD", type=Path, nargs="+", help=CLOUDS_HELP)
+    grasp.add_argument("--out", type=Path, help="write the grasps JSON here (several clouds: a folder)")
     grasp.add_argument("--table-normal", default=None,
                        help="the table's upward normal in CLOUD's frame, x,y,z (default 0,0,1); the table "
                             "plane passes through the cloud's lowest point along it, and the refinement uses it "
@@ -76,6 +103,7 @@ def _parser() -> argparse.ArgumentParser:
                              help="folder with seg.pt and fit.pt (default: data/models if trained there, else the "
                                   "weights shipped in the package)")
         command.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+    _add_scene_parser(sub)
     return parser
 
 
@@ -136,27 +164,108 @@ def choose_models(given: Path | None) -> tuple[Path, str]:
     return folder, why
 
 
-def _load(args: argparse.Namespace) -> np.ndarray:
-    """The checked cloud (n, 3) of ``args.cloud``, outliers removed unless ``--keep-outliers``.
+@dataclass(frozen=True)
+class CheckedCloud:
+    """One object's cloud after every check, with the planes its estimate and its grasps use.
 
-    Cheap checks first (the cloud's shape, values and count, the viewpoint's form, the model
-    files' presence), so those refusals come before open3d and torch are imported; then the
-    outlier filter, the geometric checks and the viewpoint against the cloud. Notes for stderr
-    go to ``args.notes``.
+    ``points`` (m, 3) float64 metres, outliers removed (``removed`` of the ``read`` points that
+    came in); ``viewpoint`` (3,) where the sensor was, same frame, or None; ``table`` the plane
+    the refinement rests the estimate on (None: none); ``support`` the plane the grasps keep the
+    hand clear of (None: not checked for grasping); ``unused_support`` why the refinement does
+    not use ``support`` (None: it does, or there is none).
     """
-    points = check_points(read_cloud(args.cloud), source=args.cloud)
-    args.viewpoint = parse_viewpoint(args.viewpoint, args.cloud)
-    args.models, why = choose_models(args.models)
-    cloud = prepare_cloud(points, source=args.cloud, remove_outliers=not args.keep_outliers)
-    if args.viewpoint is not None:
+
+    points: np.ndarray
+    viewpoint: np.ndarray | None
+    removed: int
+    read: int
+    table: TablePlane | None = None
+    support: TablePlane | None = None
+    unused_support: str | None = None
+
+
+def _prepare(points: np.ndarray, viewpoint: np.ndarray | None, remove_outliers: bool,
+             source: str | Path | None) -> PreparedCloud:
+    cloud = prepare_cloud(points, source=source, remove_outliers=remove_outliers)
+    if viewpoint is not None:
         from dsq.cloud.viewpoint import check_viewpoint
 
-        check_viewpoint(cloud.points, args.viewpoint)
+        check_viewpoint(cloud.points, viewpoint)
+    return cloud
+
+
+def check_for_recognise(points: np.ndarray, viewpoint: np.ndarray | None, table: TablePlane | None, *,
+                        remove_outliers: bool = True, source: str | Path | None = None) -> CheckedCloud:
+    """``points`` (n, 3) checked as ``recognise`` checks a cloud: :func:`~dsq.cloud.io.prepare_cloud`
+    (outliers removed when ``remove_outliers``), ``viewpoint`` (3,) (None: unknown) against what is
+    left, then ``table`` (None: none) against both (:func:`~dsq.estimate.table.check_table`).
+    ``source`` names the cloud in the one-line errors. numpy, scipy and open3d only: no torch."""
+    cloud = _prepare(points, viewpoint, remove_outliers, source)
+    checked = None if table is None else check_table(table, cloud.points, viewpoint)
+    return CheckedCloud(cloud.points, viewpoint, cloud.removed, cloud.read, table=checked)
+
+
+def check_for_grasp(points: np.ndarray, viewpoint: np.ndarray | None, table: TablePlane | None,
+                    normal: np.ndarray, *, remove_outliers: bool = True,
+                    source: str | Path | None = None) -> CheckedCloud:
+    """As :func:`check_for_recognise`, with ``grasp``'s planes: ``table`` bounds the grasps and the
+    refinement; without it, the plane with the upward unit ``normal`` (3,) through the lowest
+    point bounds the grasps, and the refinement uses it only where it passes the checks."""
+    cloud = _prepare(points, viewpoint, remove_outliers, source)
+    unused = None
+    if table is not None:
+        support = refining = check_table(table, cloud.points, viewpoint)
+    else:
+        # The shorthand's plane bounds the grasps as it always has; it informs the refinement only
+        # where it passes the checks (a cloud in the camera's own frame with the default normal
+        # has the camera under it).
+        support = TablePlane.from_normal(normal, cloud.points)
+        try:
+            refining = check_table(support, cloud.points, viewpoint)
+        except TablePlaneError as exc:
+            refining, unused = None, str(exc)
+    return CheckedCloud(cloud.points, viewpoint, cloud.removed, cloud.read, refining, support, unused)
+
+
+def estimate(recogniser: Recogniser, checked: CheckedCloud) -> list[DSQ]:
+    """The DSQs of ``checked``'s object, in its frame: ``recognise``'s estimate, and ``grasp``'s."""
+    return recogniser.recognise(checked.points, checked.viewpoint, table=checked.table)
+
+
+def plan(checked: CheckedCloud, dsqs: list[DSQ], max_grasps: int, seed: int = 0) -> list[Grasp]:
+    """At most ``max_grasps`` collision-free grasps on ``dsqs`` (the estimate of ``checked``, a
+    cloud of :func:`check_for_grasp`), clear of its support plane, best first; ``seed`` seeds the
+    planner's surface samples (``grasp`` uses 0)."""
+    from dsq.grasp.planner import PlannerSettings
+    from dsq.grasp.selection import plan_grasps
+
+    if checked.support is None:
+        raise ValueError("plan needs a cloud checked by check_for_grasp (it has no support plane)")
+    return plan_grasps(dsqs, checked.support.point, checked.support.normal, rng_for(seed),
+                       PlannerSettings(max_grasps=max_grasps))
+
+
+def _load(args: argparse.Namespace, check: Callable[..., CheckedCloud]) -> list[tuple[Path, CheckedCloud]]:
+    """Every cloud of ``args.clouds`` with ``check(points, viewpoint, source=cloud)`` of it.
+
+    Cheap checks of every cloud first (its shape, values and count, the viewpoint's form), then
+    the model files' presence, so those refusals come before open3d and torch are imported; then
+    each cloud's outlier filter, geometric checks and viewpoint against the cloud. Notes for
+    stderr go to ``args.notes``.
+    """
+    read = [(cloud, check_points(read_cloud(cloud), source=cloud), parse_viewpoint(args.viewpoint, cloud))
+            for cloud in args.clouds]
+    args.models, why = choose_models(args.models)
     args.notes = [f"models: {args.models} ({why})"]
-    if cloud.removed:
-        args.notes.append(f"{args.cloud}: removed {cloud.removed} of {cloud.read} points as outliers "
-                          "(--keep-outliers keeps them)")
-    return cloud.points
+    checked = []
+    while read:
+        cloud, points, viewpoint = read.pop(0)  # each cloud as read is let go once checked
+        one = check(points, viewpoint, source=cloud)
+        if one.removed:
+            args.notes.append(f"{cloud}: removed {one.removed} of {one.read} points as outliers "
+                              "(--keep-outliers keeps them)")
+        checked.append((cloud, one))
+    return checked
 
 
 def _recogniser(args: argparse.Namespace):
@@ -166,7 +275,7 @@ def _recogniser(args: argparse.Namespace):
     return Recogniser.load(args.models, args.device)
 
 
-def _finish(args: argparse.Namespace, outputs: OutputSet, text: str) -> int:
+def _finish(args: argparse.Namespace, outputs: OutputSet | _Outputs, text: str) -> int:
     """Write every output, then the notes of :func:`_load` (stderr), then ``text`` (stdout):
     once the files are written nothing can fail any more."""
     outputs.commit()
@@ -191,6 +300,136 @@ def _write_text(text: str):
     return lambda tmp: tmp.write_text(text + "\n")
 
 
+def _writer_of(folder: Path) -> str | None:
+    """The writer that ``folder``'s dsq marker names (:data:`dsq.atomic.MARKER`), or None."""
+    try:
+        data = json.loads((folder / MARKER).read_text())
+    except (OSError, ValueError):
+        return None
+    return data.get("writer") if isinstance(data, dict) else None
+
+
+def _check_folder(option: str, folder: Path, command: str, suffixes: tuple[str, ...], clouds: list[Path]) -> None:
+    """Refuse (one line) a folder that ``command`` may not replace whole with several clouds' outputs."""
+    shown = f"{option} {folder}"
+    if folder.suffix.lower() in suffixes:
+        raise OutputPathError(f"{shown}: with several clouds {option} names a folder (each cloud's output goes in "
+                              f"it as <name>{suffixes[0]}), not a {folder.suffix} file")
+    if not folder.parent.is_dir():
+        raise OutputPathError(f"{shown}: folder {folder.parent} does not exist")
+    if folder.is_symlink() or (folder.exists() and not folder.is_dir()):
+        raise OutputPathError(f"{shown}: is not a folder; with several clouds {option} names a folder")
+    if folder.is_dir() and any(folder.iterdir()) and _writer_of(folder) != command:
+        raise OutputPathError(f"{shown}: holds files `python -m dsq {command}` did not write; give a new or empty "
+                              "folder, or one an earlier run of it wrote (it is replaced whole)")
+    for cloud in clouds:
+        if folder.resolve() in cloud.resolve().parents:
+            raise OutputPathError(f"{shown}: holds the input cloud {cloud}; choose another folder")
+    check_output_dir(folder, command)  # what else atomic_dir refuses: the working folder, the root
+    try:
+        os.rmdir(tempfile.mkdtemp(prefix=".dsq-probe.", dir=folder.parent))
+    except OSError as exc:
+        raise OutputPathError(f"{shown}: cannot write in {folder.parent} ({exc.strerror or type(exc).__name__})") \
+            from None
+    lock_output(folder)
+
+
+def _check_names(clouds: list[Path]) -> None:
+    """Refuse clouds whose outputs in a folder would not be plain names or would share one."""
+    seen: dict[str, Path] = {}
+    for cloud in clouds:
+        name = check_plain_name(cloud.stem, f"{cloud}: with several clouds the outputs are named after the file; name")
+        # Case-folded: on a case-insensitive filesystem Box.json and box.json are one file.
+        if name.lower() in seen:
+            raise OutputPathError(f"{cloud}: its outputs would have the name of {seen[name.lower()]}'s ({name}); "
+                                  "with several clouds each output is named after its cloud's file")
+        seen[name.lower()] = cloud
+
+
+class _Outputs:
+    """The outputs of one ``recognise`` or ``grasp`` run, checked before any work and written
+    all together or not at all.
+
+    One cloud: the files ``--out``, ``--mesh``, ``--png`` name (:class:`~dsq.outputs.OutputSet`).
+    Several: the folders they name (the same one may serve several options), each holding
+    ``<name><suffix>`` per cloud and replaced whole by :func:`~dsq.atomic.atomic_dir` once every
+    output is made; a folder must be new, empty or written by an earlier run of ``command``.
+    """
+
+    def __init__(self, command: str, clouds: list[Path], given: dict[str, tuple[Path | None, tuple[str, ...]]]):
+        resolved = [cloud.resolve() for cloud in clouds]
+        for i, cloud in enumerate(clouds):
+            if resolved[i] in resolved[:i]:
+                raise UsageError(f"{cloud}: the cloud is given twice")
+        self.command, self.several = command, len(clouds) > 1
+        self.files = OutputSet(inputs=tuple(clouds))
+        self.folders: dict[str, Path] = {}
+        self.suffixes: dict[str, str] = {}
+        self._writers: dict[Path, tuple[str, Writer]] = {}
+        for option, (path, suffixes) in given.items():
+            if not self.several:
+                self.files.add(option, path, suffixes)
+            elif path is not None:
+                _check_folder(option, path, command, suffixes, clouds)
+                self.folders[option], self.suffixes[option] = self._same_or_apart(option, path), suffixes[0]
+        if self.folders:
+            _check_names(clouds)
+
+    def _same_or_apart(self, option: str, folder: Path) -> Path:
+        """``folder``, or the spelling an earlier option gave it; refused when one holds the other."""
+        for other, taken in self.folders.items():
+            if folder.resolve() == taken.resolve():
+                return taken
+            if taken.resolve() in folder.resolve().parents or folder.resolve() in taken.resolve().parents:
+                raise OutputPathError(f"{option} {folder}: one of it and {other} {taken} holds the other; "
+                                      "give one folder for both, or two apart")
+        return folder
+
+    def wants(self, option: str) -> bool:
+        """Whether ``option`` was given."""
+        return option in self.folders or option in self.files.targets
+
+    def path(self, option: str, cloud: Path) -> Path:
+        """Where ``option``'s output of ``cloud`` goes."""
+        if option in self.folders:
+            return self.folders[option] / f"{cloud.stem}{self.suffixes[option]}"
+        return self.files.targets[option]
+
+    def set(self, option: str, cloud: Path, writer: Writer) -> None:
+        """Give ``option``'s output of ``cloud``: ``writer(tmp_path)`` writes it at commit time."""
+        if option in self.folders:
+            self._writers[self.path(option, cloud)] = (option, writer)
+        else:
+            self.files.set(option, writer)
+
+    def commit(self) -> None:
+        """Write every output (OSError: :class:`~dsq.outputs.OutputPathError`, nothing written)."""
+        if not self.several:
+            self.files.commit()
+            return
+        with contextlib.ExitStack() as stack:
+            temporary = {folder: stack.enter_context(atomic_dir(folder, self.command))
+                         for folder in dict.fromkeys(self.folders.values())}
+            for path, (option, writer) in self._writers.items():
+                try:
+                    writer(temporary[path.parent] / path.name)
+                except OSError as exc:
+                    raise OutputPathError(f"{option} {path}: cannot write ({exc.strerror or type(exc).__name__}); "
+                                          "nothing was written") from None
+
+
+def _note(args: argparse.Namespace, cloud: Path, text: str) -> None:
+    """A note about one cloud, named when there are several."""
+    args.notes.append(text if len(args.clouds) == 1 else f"{cloud}: {text}")
+
+
+def _printed(results: dict[Path, Any]) -> str:
+    """stdout: the one cloud's JSON object, or the clouds' objects keyed by their paths."""
+    if len(results) == 1:
+        return json.dumps(next(iter(results.values())), indent=2)
+    return json.dumps({str(cloud): value for cloud, value in results.items()}, indent=2)
+
+
 def grasp_command(args: argparse.Namespace) -> int:
     if args.table is not None and args.table_normal is not None:
         raise UsageError("give --table or --table-normal, not both")
@@ -199,76 +438,152 @@ def grasp_command(args: argparse.Namespace) -> int:
     normal = parse_normal("0,0,1" if args.table_normal is None else args.table_normal)
     if args.max_grasps < 1:
         raise UsageError(f"--max-grasps must be at least 1, got {args.max_grasps}")
-    outputs = OutputSet(inputs=(args.cloud,))
-    outputs.add("--out", args.out, (".json",))
-    points = _load(args)
-    if plane is not None:
-        table = refining = check_table(plane, points, args.viewpoint)
-    else:
-        # The shorthand's plane bounds the grasps as it always has; it informs the refinement only
-        # where it passes the checks (a cloud in the camera's own frame with the default normal
-        # has the camera under it).
-        table = TablePlane.from_normal(normal, points)
-        try:
-            refining = check_table(table, points, args.viewpoint)
-        except TablePlaneError as exc:
-            refining = None
-            args.notes.append(f"--table-normal: the refinement does not use the table: {exc}")
-
-    from dsq.grasp.planner import PlannerSettings
-    from dsq.grasp.selection import plan_grasps
+    outputs = _Outputs("grasp", args.clouds, {"--out": (args.out, (".json",))})
+    clouds = _load(args, lambda points, viewpoint, source: check_for_grasp(
+        points, viewpoint, plane, normal, remove_outliers=not args.keep_outliers, source=source))
+    for cloud, checked in clouds:
+        if checked.unused_support is not None:
+            _note(args, cloud, f"--table-normal: the refinement does not use the table: {checked.unused_support}")
 
     recogniser = _recogniser(args)
-    dsqs = recogniser.recognise(points, args.viewpoint, table=refining)
-    grasps = plan_grasps(dsqs, table.point, table.normal, rng_for(0),
-                         PlannerSettings(max_grasps=args.max_grasps))
-    result: dict[str, Any] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
-    text = json.dumps(result, indent=2)
-    if args.out:
-        outputs.set("--out", _write_text(text))
-    if not grasps:
-        args.notes.append("no collision-free grasp fits the Panda hand on this object")
-    return _finish(args, outputs, text)
+    results = {}
+    for cloud, checked in clouds:
+        dsqs = estimate(recogniser, checked)
+        grasps = plan(checked, dsqs, args.max_grasps)
+        results[cloud] = {"grasps": [g.to_json() for g in grasps], "primitives": [d.to_json() for d in dsqs]}
+        if outputs.wants("--out"):
+            outputs.set("--out", cloud, _write_text(json.dumps(results[cloud], indent=2)))
+        if not grasps:
+            _note(args, cloud, "no collision-free grasp fits the Panda hand on this object")
+    return _finish(args, outputs, _printed(results))
+
+
+def _mesh_writer(dsqs: list[DSQ], path: Path) -> Writer:
+    from dsq.shape.union import union_mesh
+
+    mesh = union_mesh(dsqs)
+    return lambda tmp: mesh.export(file_obj=str(tmp), file_type=path.suffix.lower()[1:])
+
+
+def _png_writer(cloud: Path, points: np.ndarray, dsqs: list[DSQ]) -> Writer:
+    from dsq.visualise import cloud_and_shapes_png
+
+    return lambda tmp: cloud_and_shapes_png(points, dsqs, tmp, title=f"{cloud.name}: {len(dsqs)} parts")
 
 
 def recognise_command(args: argparse.Namespace) -> int:
     plane = None if args.table is None else parse_table(args.table)  # refused before the cloud is read
-    outputs = OutputSet(inputs=(args.cloud,))
-    outputs.add("--out", args.out, (".json",))
-    outputs.add("--mesh", args.mesh, MESH_SUFFIXES)
-    outputs.add("--png", args.png, (".png",))
-    points = _load(args)
-    table = None if plane is None else check_table(plane, points, args.viewpoint)
-    if table is not None and args.viewpoint is None:
+    outputs = _Outputs("recognise", args.clouds, {"--out": (args.out, (".json",)), "--mesh": (args.mesh, MESH_SUFFIXES),
+                                                  "--png": (args.png, (".png",))})
+    clouds = _load(args, lambda points, viewpoint, source: check_for_recognise(
+        points, viewpoint, plane, remove_outliers=not args.keep_outliers, source=source))
+    if plane is not None and all(checked.viewpoint is None for _, checked in clouds):
         args.notes.append("--table is not used with --viewpoint none: it constrains the refinement only")
 
     from dsq.shape.primitive import primitives_to_json
 
     recogniser = _recogniser(args)
-    dsqs = recogniser.recognise(points, args.viewpoint, table=table)
-    text = primitives_to_json(dsqs)
+    results = {}
+    for cloud, checked in clouds:
+        dsqs = estimate(recogniser, checked)
+        text = primitives_to_json(dsqs)
+        if outputs.wants("--out"):
+            outputs.set("--out", cloud, _write_text(text))
+        if outputs.wants("--mesh"):
+            outputs.set("--mesh", cloud, _mesh_writer(dsqs, outputs.path("--mesh", cloud)))
+        if outputs.wants("--png"):
+            outputs.set("--png", cloud, _png_writer(cloud, checked.points, dsqs))
+        results[cloud] = json.loads(text)
+    return _finish(args, outputs, _printed(results))
+
+
+def _add_scene_parser(sub: Any) -> None:
+    """The ``scene`` subcommand: a depth frame of a table with objects → every object's DSQs and grasps."""
+    scene = sub.add_parser("scene", help="objects on a table in one depth frame: their DSQs and ranked grasps")
+    scene.add_argument("depth", type=Path, help="depth frame: 16-bit PNG (millimetres unless --depth-scale), .npy or "
+                                                ".npz (metres; npz key 'depth'), or an organised .pcd")
+    scene.add_argument("--intrinsics", type=Path, required=True,
+                       help="camera intrinsics, JSON or YAML: ROS CameraInfo (K, width, height), ROS "
+                            "camera_calibration (camera_matrix, image_width, image_height) or open3d "
+                            "PinholeCameraIntrinsic (intrinsic_matrix, width, height)")
+    scene.add_argument("--camera-pose", type=Path, default=None,
+                       help="4x4 camera-to-robot transform (JSON/YAML nested list or .npy); the results are then "
+                            "in the robot's frame (default: the camera's, OpenCV axes)")
+    scene.add_argument("--depth-scale", type=float, default=None,
+                       help="metres per depth unit (default: 0.001 for PNG, 1 for the others)")
+    scene.add_argument("--out", type=Path, help="write the scene JSON here (docs/scene.md)")
+    scene.add_argument("--png", type=Path, help="write the depth frame with the objects, estimates and best grasps")
+    scene.add_argument("--mesh", type=Path, help=f"write the union of all objects' DSQs ({', '.join(MESH_SUFFIXES)})")
+    scene.add_argument("--max-grasps", type=int, default=20, help="grasps kept per object (default 20)")
+    scene.add_argument("--models", type=Path, default=None,
+                       help="folder with seg.pt and fit.pt (default: data/models if trained there, else the "
+                            "weights shipped in the package)")
+    scene.add_argument("--device", default="auto", choices=("auto", "cpu", "cuda"))
+
+
+def _scene(args: argparse.Namespace) -> int:
+    """``python -m dsq scene``: files checked, the frame read and segmented (its refusals come
+    before torch is imported), then the networks loaded and every object recognised and grasped
+    (docs/scene.md)."""
+    import time
+
+    from dsq.scene.calibration import read_camera_pose, read_intrinsics
+    from dsq.scene.frame_io import check_depth, read_depth
+
+    if args.max_grasps < 1:
+        raise UsageError(f"--max-grasps must be at least 1, got {args.max_grasps}")
+    outputs = OutputSet(inputs=tuple(p for p in (args.depth, args.intrinsics, args.camera_pose) if p is not None))
+    outputs.add("--out", args.out, (".json",))
+    outputs.add("--png", args.png, (".png",))
+    outputs.add("--mesh", args.mesh, MESH_SUFFIXES)
+    intrinsics = read_intrinsics(args.intrinsics)
+    pose = None if args.camera_pose is None else read_camera_pose(args.camera_pose)
+    depth = check_depth(read_depth(args.depth, args.depth_scale), intrinsics, args.depth)
+    args.models, why = choose_models(args.models)
+    args.notes = [f"models: {args.models} ({why})"]
+
+    from dsq.scene.pipeline import complete_scene
+    from dsq.scene.report import scene_json, scene_mesh
+    from dsq.scene.segmentation import SceneError, segment_depth
+
+    began = time.perf_counter()
+    try:
+        segmentation = segment_depth(depth, intrinsics)
+    except SceneError as exc:
+        raise SceneError(f"{args.depth}: {exc}") from None
+    timings = {"segment": time.perf_counter() - began}
+    result = complete_scene(segmentation, intrinsics, _recogniser(args), pose, args.max_grasps, 0, timings)
+    text = json.dumps(scene_json(result), indent=2)
     if args.out:
         outputs.set("--out", _write_text(text))
     if args.mesh:
-        from dsq.shape.union import union_mesh
-
-        mesh = union_mesh(dsqs)
+        mesh = scene_mesh(result)
         outputs.set("--mesh", lambda tmp: mesh.export(file_obj=str(tmp), file_type=args.mesh.suffix.lower()[1:]))
     if args.png:
-        from dsq.visualise import cloud_and_shapes_png
+        from dsq.scene.picture import scene_png
 
-        outputs.set("--png", lambda tmp: cloud_and_shapes_png(points, dsqs, tmp,
-                                                               title=f"{args.cloud.name}: {len(dsqs)} parts"))
-    return _finish(args, outputs, json.dumps(json.loads(text), indent=2))
+        title = f"{args.depth.name}: {len(result.objects)} objects, {len(result.ranking)} grasps"
+        outputs.set("--png", lambda tmp: scene_png(result, depth, tmp, title))
+    args.notes += [f"{args.depth}: {note}" for note in result.notes]
+    args.notes += [f"object {k}: {obj.note}" for k, obj in enumerate(result.objects) if obj.note]
+    args.notes.append(f"scene: {len(result.objects)} objects, {len(result.ranking)} grasps in the {result.frame} frame; "
+                      + ", ".join(f"{name} {seconds:.2f} s" for name, seconds in result.timings.items()))
+    return _finish(args, outputs, text)
 
 
 def main(argv: list[str] | None = None) -> int:
+    # Idle OpenMP threads (torch's, open3d's) sleep instead of spinning, unless the user chose:
+    # on a shared CPU spinning threads hold the cores the working ones wait for (one estimate on
+    # 2 shared cores: 3-9 s instead of 0.2-0.3 s). The numbers are the same. Read as torch loads.
+    os.environ.setdefault("OMP_WAIT_POLICY", "PASSIVE")
     args = _parser().parse_args(argv)
     try:
         if args.command == "recognise":
             return recognise_command(args)
         if args.command == "grasp":
             return grasp_command(args)
+        if args.command == "scene":
+            return _scene(args)
     except (DsqError, OSError) as exc:  # bad input; anything else is a bug and keeps its traceback
         print(f"error: {exc}", file=sys.stderr)
         return 2

@@ -13,7 +13,7 @@ import numpy as np
 
 from dsq.errors import DsqError
 
-__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "parse_table"]
+__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "parse_table", "refine_plane"]
 
 
 class TablePlaneError(DsqError):
@@ -106,6 +106,31 @@ def check_table(plane: TablePlane, points: np.ndarray, viewpoint: np.ndarray | N
                               f"{100 * below:.0f}% of its points lie more than {1000 * tolerance:g} mm below it "
                               "(n·x + d = 0 in the cloud's frame, n pointing up, metres)")
     return plane
+
+
+def refine_plane(points: np.ndarray, normal: np.ndarray, offset: float, scale: float, iterations: int = 200,
+                 tolerance: float = 1e-13) -> tuple[np.ndarray, float]:
+    """A plane (unit ``normal`` (3,), ``offset``) of ``points`` (n, 3) refined by iteratively
+    reweighted least squares with Tukey's biweight (residual scale ``scale`` m, the points
+    within 2 ``scale`` of the start), until a step moves it less than ``tolerance``. From any
+    start near the same plane it converges to the same plane, which removes the run-to-run
+    differences of a multi-threaded RANSAC (open3d's). Returns the normal, oriented like the
+    start's, and the offset."""
+    near = points[np.abs(points @ normal + offset) < 2.0 * scale]
+    for _ in range(iterations if len(near) >= 3 else 0):
+        weights = np.clip(1.0 - ((near @ normal + offset) / scale) ** 2, 0.0, None) ** 2
+        if weights.sum() <= 0.0:
+            break
+        centroid = weights @ near / weights.sum()
+        centred = near - centroid
+        new = np.linalg.eigh((centred * weights[:, None]).T @ centred)[1][:, 0]
+        new = new if new @ normal >= 0 else -new
+        new_offset = -new @ centroid
+        step = max(float(np.abs(new - normal).max()), abs(new_offset - offset))
+        normal, offset = new, new_offset
+        if step < tolerance:
+            break
+    return normal, offset
 
 
 def parse_table(text: str) -> TablePlane:

@@ -35,6 +35,7 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
+from dsq.estimate.table import refine_plane
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.camera import Intrinsics
 from dsq.render.noise import noisy_depth
@@ -301,26 +302,12 @@ def _fit_plane(points: np.ndarray) -> np.ndarray:
 def _refine_plane(
     points: np.ndarray, plane: np.ndarray, threshold: float, iterations: int = 200, tolerance: float = 1e-13
 ) -> np.ndarray:
-    """Refine a RANSAC plane (4,) of ``points`` (n, 3) by iteratively reweighted least
-    squares with Tukey's biweight (scale ``threshold``), to ``tolerance``. From any start
-    near the same plane it converges to the same plane, which removes the run-to-run
-    differences of open3d's multi-threaded RANSAC. Returns the plane (4,), unit normal
-    oriented like the start's."""
+    """Refine a RANSAC plane (4,) of ``points`` (n, 3) with
+    :func:`dsq.estimate.table.refine_plane` (Tukey's biweight, scale ``threshold``, to
+    ``tolerance``), so that open3d's multi-threaded RANSAC gives the same plane on every run.
+    Returns the plane (4,), unit normal oriented like the start's."""
     normal, offset = plane[:3] / np.linalg.norm(plane[:3]), plane[3] / np.linalg.norm(plane[:3])
-    near = points[np.abs(points @ normal + offset) < 2.0 * threshold]
-    for _ in range(iterations if len(near) >= 3 else 0):
-        weights = np.clip(1.0 - ((near @ normal + offset) / threshold) ** 2, 0.0, None) ** 2
-        if weights.sum() <= 0.0:
-            break
-        centroid = weights @ near / weights.sum()
-        centred = near - centroid
-        new = np.linalg.eigh((centred * weights[:, None]).T @ centred)[1][:, 0]
-        new = new if new @ normal >= 0 else -new
-        new_offset = -new @ centroid
-        step = max(float(np.abs(new - normal).max()), abs(new_offset - offset))
-        normal, offset = new, new_offset
-        if step < tolerance:
-            break
+    normal, offset = refine_plane(points, normal, offset, threshold, iterations, tolerance)
     return np.append(normal, offset)
 
 
