@@ -110,9 +110,10 @@ def ood_summary(ev: dict[str, Any]) -> str:
         c = ev.get(table, {}).get("vs_best_naive", {})
         if c:
             low, high = c["ci95"]
-            clauses.append(f"{TABLE_TITLES[table].split(' — ')[1].capitalize()}: {_label(c['method'])} **{c['iou']:.3f}** against "
+            clauses.append(f"{TABLE_TITLES[table].split(' — ')[1]}: {_label(c['method'])} **{c['iou']:.3f}** against "
                            f"{c['best_naive_iou']:.3f} for {_label(c['best_naive'])} ({c['difference']:+.3f}, paired "
                            f"95 % interval [{low:+.3f}, {high:+.3f}]), {c['of_ceiling']:.0%} of the carved-hull ceiling")
     if not clauses:
         return ""
-    return "- **Objects no one here made.** " + "; ".join(clauses) + ".\n"
+    text = "; ".join(clauses)
+    return "- **Objects no one here made.** " + text[0].upper() + text[1:] + ".\n"
