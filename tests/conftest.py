@@ -118,3 +118,21 @@ def rigid(rotation: np.ndarray, origin: list[float] | np.ndarray) -> np.ndarray:
 def box_on_table(sx: float, sy: float, sz: float) -> DSQ:
     """A box of sides ``sx``, ``sy``, ``sz`` (m) resting on the table z = 0 (e = 0.1: the §2 box)."""
     return DSQ.from_named(pose=rigid(np.eye(3), [0, 0, sz / 2]), a1=sx / 2, a2=sy / 2, a3=sz / 2, e1=0.1, e2=0.1)
+
+
+@pytest.fixture(scope="module")
+def resting_box() -> tuple[np.ndarray, np.ndarray]:
+    """One rendered view (tiny profile's camera) of a 5 × 6 × 9 cm box standing on the table
+    z = 0: points (n, 3), camera (3,)."""
+    import trimesh
+
+    from dsq.config import load_params
+    from dsq.objects.mesh_io import LabelledMesh
+    from dsq.render.settings import RenderSettings
+    from dsq.render.views import render_mesh
+
+    box = trimesh.creation.box((0.05, 0.06, 0.09))
+    mesh = LabelledMesh(np.asarray(box.vertices), np.asarray(box.faces), np.zeros(len(box.faces), np.int64))
+    views, _ = render_mesh(mesh, "test-box", RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
+    lift = np.array([0.0, 0.0, 0.045])
+    return views[3].points.astype(np.float64) + lift, views[3].camera_pose[:3, 3] + lift

@@ -8,25 +8,9 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-import trimesh
 
 from dsq.estimate.table import TablePlane, TablePlaneError, check_table, parse_table
 from tests.conftest import ROOT, run_in
-
-
-@pytest.fixture(scope="module")
-def resting_box() -> tuple[np.ndarray, np.ndarray]:
-    """One rendered view of a 5 × 6 × 9 cm box standing on the table z = 0: points (n, 3), camera (3,)."""
-    from dsq.config import load_params
-    from dsq.objects.mesh_io import LabelledMesh
-    from dsq.render.settings import RenderSettings
-    from dsq.render.views import render_mesh
-
-    box = trimesh.creation.box((0.05, 0.06, 0.09))
-    mesh = LabelledMesh(np.asarray(box.vertices), np.asarray(box.faces), np.zeros(len(box.faces), np.int64))
-    views, _ = render_mesh(mesh, "test-box", RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
-    lift = np.array([0.0, 0.0, 0.045])
-    return views[3].points.astype(np.float64) + lift, views[3].camera_pose[:3, 3] + lift
 
 
 def _sphere_points(count: int = 2000, radius: float = 0.03) -> np.ndarray:

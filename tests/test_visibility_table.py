@@ -7,7 +7,6 @@ from __future__ import annotations
 import numpy as np
 import pytest
 import torch
-import trimesh
 
 from dsq.cloud.frames import apply_transform
 from dsq.estimate.table import TablePlane
@@ -26,21 +25,6 @@ from tests.conftest import ROOT, box_on_table, rigid
 TABLE = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0)
 #: The box the clouds below are of: 5 × 6 × 9 cm, standing on z = 0.
 BOX = box_on_table(0.05, 0.06, 0.09)
-
-
-@pytest.fixture(scope="module")
-def resting_box() -> tuple[np.ndarray, np.ndarray]:
-    """One rendered view of :data:`BOX`: points (n, 3), camera (3,)."""
-    from dsq.config import load_params
-    from dsq.objects.mesh_io import LabelledMesh
-    from dsq.render.settings import RenderSettings
-    from dsq.render.views import render_mesh
-
-    box = trimesh.creation.box((0.05, 0.06, 0.09))
-    mesh = LabelledMesh(np.asarray(box.vertices), np.asarray(box.faces), np.zeros(len(box.faces), np.int64))
-    views, _ = render_mesh(mesh, "test-box", RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
-    lift = np.array([0.0, 0.0, 0.045])
-    return views[3].points.astype(np.float64) + lift, views[3].camera_pose[:3, 3] + lift
 
 
 @pytest.fixture(scope="module")
