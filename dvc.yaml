@@ -265,6 +265,8 @@ stages:
           cache: false
       - reports/grasp/comparisons.csv:
           cache: false
+      - reports/grasp/sensitivity.csv:
+          cache: false
     metrics:
       - reports/grasp/metrics.json:
           cache: false
@@ -312,6 +314,7 @@ stages:
       - reports/grasp/summary.csv
       - reports/grasp/failures.csv
       - reports/grasp/comparisons.csv
+      - reports/grasp/sensitivity.csv
     params:
       - profile
       - seed

@@ -194,6 +194,8 @@ GRASP: list[Field] = [
     Field("grasp.max_attempts", "int", 1, 1000),
     Field("grasp.density", "float", 10.0, 20_000.0),
     Field("grasp.log_rate", "float", 1.0, 500.0),
+    # The planners' ranking in the trials: top_down (the thesis's) or the weight-aware ones.
+    Field("grasp.ranking", "str", choices=("top_down", "weight_aware", "torque_only")),
     # The trials' cameras render like stage render (dvc.yaml: params render): checked at start
     # here too, not only once the trial workers build their RenderSettings.
     *RENDER[1:],
@@ -225,6 +227,12 @@ OPTIONAL_KEYS: tuple[str, ...] = (
     "synth.compositions",
     "train_fit.shape_weight",
     "evaluate.external.meshes",
+    "grasp.ranking",  # the planners' ranking in the trials (dsq.grasp.planner.RANKINGS)
+    # The physics sweep of the grasp stage (dsq.trials.sensitivity checks the values).
+    "grasp.sensitivity.methods",
+    "grasp.sensitivity.trials_per_object",
+    "grasp.sensitivity.finger_friction",
+    "grasp.sensitivity.pad_radius_mm",
     *(f.key for fields in LAUNCHER.values() for f in fields),  # dsq.train.settings.LauncherSettings
 )
 

@@ -105,9 +105,22 @@ grasp:
   # Density (kg/m³) of a mesh without a known mass; the Table 4.3 objects have YCB masses.
   density: 500.0
   log_rate: 25.0
+  # The planners' ranking (docs/grasping.md, "Ranking by weight"): top_down (the thesis's),
+  # weight_aware (the gravity torque against the pads' torsional capacity, the centre of
+  # mass's lever, per-part sample floors) or torque_only; chosen by benchmarks/grasp_ranking.py
+  # on instances and placements of another seed than the stage's.
+  ranking: weight_aware
   # Trial sets of meshes no one here made: {builtin: household} (shipped with pybullet_data)
   # or your own, {folder: path/to/meshes, scale: 0.001} (OBJ/STL/PLY).
   mesh_sets: [{builtin: household}]
+  # The physics sensitivity table (REPORT): these methods' first trials_per_object placements of
+  # every Table 4.3 object rerun with one finger constant changed at a time (the defaults stay
+  # the sourced ones, dsq/sim/physics.py); trials_per_object 0: no table.
+  sensitivity:
+    methods: [gt]
+    trials_per_object: 5
+    finger_friction: [0.8, 1.0]
+    pad_radius_mm: [5.0, 10.0]
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.

@@ -18,7 +18,7 @@ FLOORS: dict[str, tuple[str, ...]] = {
     "data": ("dsq.metrics", "dsq.objects", "dsq.render", "dsq.visualise", "dsq.trial_log"),
     "learning": ("dsq.data", "dsq.nets"),
     "methods": ("dsq.train", "dsq.estimate", "dsq.grasp", "dsq.sim"),
-    "benchmarks": ("dsq.eval", "dsq.trials", "dsq.scene"),
+    "benchmarks": ("dsq.eval", "dsq.trials", "dsq.scene", "dsq.clutter"),
     "faces": ("dsq.report", "dsq.cli", "dsq.api", "dsq.ship_weights", "dsq.__main__"),
 }
 LEVEL = {unit: i for i, units in enumerate(FLOORS.values()) for unit in units}

@@ -38,6 +38,7 @@ def test_defaults_are_the_planners_constants() -> None:
     assert settings.rotations == ROTATIONS == 12
     assert (settings.max_angle, settings.min_width, settings.max_width) == (MAX_ANGLE, MIN_WIDTH, MAX_WIDTH)
     assert (settings.clearance, settings.table_margin, settings.tie_weight) == (CLEARANCE, TABLE_MARGIN, TIE_WEIGHT)
+    assert (settings.ranking, settings.part_floor, settings.sample_floor) == ("top_down", None, 0.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         settings.samples = 10  # type: ignore[misc]
 

@@ -36,3 +36,31 @@ def test_the_section_shows_every_set_the_thesis_counts_and_the_p_values() -> Non
     assert "| cube | 1 × 59 mm long, 94 g | 1/2 (0.10–0.90) | 1/2 (0.10–0.90) | 5/5 |" in text
     assert "The trials' own method is\n**DSQNet + visibility** (`dsqnet_vis`" in text
     assert "59/70" in text and "| household | bounding box on the table | 140 | 3 | 0 | 0.25 |" in text
+
+
+def test_the_sensitivity_table_shows_each_setting_against_the_defaults() -> None:
+    from dsq.report.grasp_report import sensitivity_table
+
+    assert sensitivity_table([]) == ""
+    row = {"setting": "finger mu 1", "finger_friction": 1.0, "pad_radius_mm": 8.0, "finger_torsion_mm": 5.333,
+           "method": "gt", "successes": 9, "trials": 10, "wilson_low": 0.6, "wilson_high": 0.98,
+           "default_successes": 7, "only_this": 3, "only_default": 1, "p": 0.625}
+    text = sensitivity_table([row])
+    assert "| finger mu 1 | 1 | 8 | 5.33 | ground truth | 9/10 (0.60–0.98) | 7/10 | 3 | 1 | 0.625 |" in text
+
+
+def test_the_engine_table_counts_verdicts_and_lists_the_disagreements() -> None:
+    from dsq.report.grasp_report import engine_table
+    from dsq.trials.engine_agreement import summarise_agreement
+
+    rows = [{"trial_id": f"thesis-cube-gt-{k:03d}", "set": "thesis", "method": "gt", "mujoco_verdict": m,
+             "bullet_verdict": b} for k, (m, b) in enumerate([("held", "held"), ("held", "slipped_on_lift"),
+                                                              ("dropped_in_transit", "dropped_in_transit"), (None, None)])]
+    agreement = summarise_agreement(rows)
+    gt = agreement["thesis"]["gt"]
+    assert (gt["replayed"], gt["agree"]) == (3, 2) and gt["rate"] == 2 / 3
+    assert gt["mujoco"] == {"slipped_on_lift": 0, "dropped_in_transit": 1, "held": 2}
+    text = engine_table(agreement)
+    assert "| thesis | ground truth | 3 | 2 | 66.7% | 2 / 0 / 1 | 1 / 1 / 1 |" in text
+    assert "`thesis-cube-gt-001` (MuJoCo held, Bullet slipped on lift)" in text
+    assert engine_table({}) == ""

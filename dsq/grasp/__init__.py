@@ -4,7 +4,8 @@
 - :mod:`dsq.grasp.frames`: the DESIGN.md §6 gripper frame from a contact pair;
 - :mod:`dsq.grasp.antipodal`: surface samples → antipodal pairs → gripper candidates;
 - :mod:`dsq.grasp.hand`: the Panda hand (pybullet's URDF and meshes) and its collision tests;
-- :mod:`dsq.grasp.planner`: :class:`PlannerSettings`, the score and :func:`~dsq.grasp.planner.plan`,
+- :mod:`dsq.grasp.mass`: the estimated solids (volume, centre of mass) the weight-aware ranking uses;
+- :mod:`dsq.grasp.planner`: :class:`PlannerSettings`, the scores (rankings) and :func:`~dsq.grasp.planner.plan`,
   the skeleton every planner runs with its :class:`~dsq.grasp.planner.PlannerGeometry`;
 - :mod:`dsq.grasp.selection`: :func:`plan_grasps`, the DSQ planner;
 - :mod:`dsq.grasp.obb`: the bounding-box baseline (the observed points' gravity-aligned box);
@@ -15,13 +16,16 @@
 from dsq.grasp.antipodal import AntipodalPairs, GraspCandidates, grasp_candidates
 from dsq.grasp.hand import ObjectCollider, PandaHand, load_panda_hand, table_collisions
 from dsq.grasp.intersect import UnionHit, farthest_intersection, intersect_primitives
-from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, grasp_scores
+from dsq.grasp.mass import MassProperties
+from dsq.grasp.planner import RANKINGS, Grasp, PlannerGeometry, PlannerSettings, Proposal, grasp_scores
 from dsq.grasp.selection import plan_grasps
 
 __all__ = [
+    "RANKINGS",
     "AntipodalPairs",
     "Grasp",
     "GraspCandidates",
+    "MassProperties",
     "ObjectCollider",
     "PandaHand",
     "PlannerGeometry",

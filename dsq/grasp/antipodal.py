@@ -1,6 +1,7 @@
 """Antipodal grasp candidates on a union of DSQs (thesis §3.2.1).
 
-Sample the union's outer surface area-uniformly, with analytic outward normals; from each
+Sample the union's outer surface area-uniformly (optionally with a floor of samples per part,
+:func:`part_counts`, so that small parts get some), with analytic outward normals; from each
 sample p (normal n) follow the line p − t n into the object to where it finally leaves the
 union, q (normal n_q, :func:`~dsq.grasp.intersect.farthest_intersection`). The pair is
 antipodal when the normals are within ``max_angle`` of anti-parallel (n · n_q <= −cos) and
@@ -83,22 +84,36 @@ def part_areas(dsqs: Sequence[DSQ], resolution: int = 4) -> np.ndarray:
     return np.array([dsq_mesh(d, resolution).area for d in dsqs])
 
 
+def part_counts(areas: np.ndarray, count: int, rng: np.random.Generator, floor: float = 0.0) -> np.ndarray:
+    """How many of ``count`` samples each of P parts of ``areas`` (P,) gets: first
+    m = ⌊``floor`` · count / P⌋ each (none for a single part), then the other count − P · m in
+    one multinomial draw from ``rng`` in proportion to area. Sums to ``count``; every part gets
+    at least m; ``floor`` 0 is the plain area-proportional draw (the same draw from ``rng``)."""
+    areas = np.asarray(areas, dtype=np.float64)
+    if not 0.0 <= floor <= 1.0:
+        raise ValueError(f"part_counts: floor must be in [0, 1], got {floor}")
+    least = int(floor * count // len(areas)) if len(areas) > 1 else 0
+    return least + rng.multinomial(count - least * len(areas), areas / areas.sum())
+
+
 def union_surface_samples(
     dsqs: Sequence[DSQ],
     count: int,
     rng: np.random.Generator,
     resolution: int = 12,
     areas: np.ndarray | None = None,
+    floor: float = 0.0,
 ) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
     """Area-uniform samples of the union's outer surface.
 
-    Draws ``count`` points over all parts in proportion to their ``areas`` (P,) (default
-    :func:`part_areas`) with :func:`~dsq.shape.surface.sample_surface`, then drops those
-    strictly inside another part. Returns ``points`` (n, 3), unit outward ``normals`` (n, 3)
-    and ``part`` (n,) index, n <= count.
+    Draws ``count`` points over all parts, shared by :func:`part_counts` (in proportion to
+    their ``areas`` (P,), default :func:`part_areas`, after ``floor`` · count / P each) with
+    :func:`~dsq.shape.surface.sample_surface`, then drops those strictly inside another part.
+    Returns ``points`` (n, 3), unit outward ``normals`` (n, 3) and ``part`` (n,) index,
+    n <= count.
     """
     areas = part_areas(dsqs) if areas is None else np.asarray(areas, dtype=np.float64)
-    counts = rng.multinomial(count, areas / areas.sum())
+    counts = part_counts(areas, count, rng, floor)
     samples = [sample_surface(d, int(c), rng, resolution) for d, c in zip(dsqs, counts)]
     points = np.concatenate([s[0] for s in samples])
     normals = np.concatenate([s[1] for s in samples])

@@ -31,6 +31,9 @@ with :class:`HullGeometry` supplying steps 1, 2 and the two collision tests):
    then the exact hand/hull test (:class:`ConvexCollider`: fcl triangle BVHs plus the two
    containment tests that a convex pair needs).
 
+For the weight-aware rankings (:mod:`dsq.grasp.planner`) the hull is also the estimated solid:
+its volume and centre of mass at uniform density (:func:`dsq.grasp.mass.convex_properties`).
+
 Only what is specific to a convex polytope is written here: the hull, its samples, the
 closed-form exit search (fed to :func:`dsq.grasp.antipodal.pairs_from_exits`, the test of
 :func:`~dsq.grasp.antipodal.antipodal_pairs`) and the containment half of the hand test
@@ -48,6 +51,7 @@ from scipy.spatial import ConvexHull, QhullError
 from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps, pairs_from_exits
 from dsq.grasp.frames import perpendicular
 from dsq.grasp.hand import MeshCollider, PandaHand, certain_collisions
+from dsq.grasp.mass import MassProperties, convex_properties
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan, unit
 
 #: Denominators N_i · d below this count as parallel to the face (no exit through it).
@@ -240,6 +244,11 @@ class HullGeometry(PlannerGeometry):
             self.polytope, surface, normals, settings.max_angle, settings.min_width, settings.max_width
         )
         return Proposal(pair_grasps(pairs, settings.rotations), surface)
+
+    def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
+        """The extruded hull as a uniform solid (:func:`dsq.grasp.mass.convex_properties`)."""
+        assert self.polytope is not None  # there are candidates only when there is a hull
+        return convex_properties(self.polytope.vertices, self.polytope.faces)
 
     def cheap_collisions(
         self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray

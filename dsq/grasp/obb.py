@@ -40,7 +40,8 @@ clearance) are dropped; the rest are ranked by the DSQ planner's score
 (:func:`dsq.grasp.planner.grasp_scores`: top-down first), in the order above on ties
 (narrow closing axis first, then deep, then centred). The box is as wide as the points'
 extremes, so sensor noise widens it by about the noise amplitude (a few mm), which only
-opens the fingers a little wider.
+opens the fingers a little wider. For the weight-aware rankings the box is also the
+estimated solid: its volume at its centre.
 """
 
 from __future__ import annotations
@@ -53,6 +54,7 @@ from scipy.spatial import ConvexHull, QhullError
 from dsq.grasp.antipodal import MAX_WIDTH, MIN_WIDTH, GraspCandidates
 from dsq.grasp.hand import PandaHand
 from dsq.grasp.hull import ConvexCollider, Polytope, plane_basis
+from dsq.grasp.mass import MassProperties, box_properties
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan, unit
 
 #: Gap (m) kept between the palm and the box's face it approaches.
@@ -283,6 +285,11 @@ class BoxGeometry(PlannerGeometry):
         return Proposal(
             box_grasps(self.box, hand, settings.min_width, settings.max_width, self.palm_gap, self.table_gap)
         )
+
+    def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
+        """The box as a uniform solid: its volume at its centre (:func:`dsq.grasp.mass.box_properties`)."""
+        assert self.box is not None  # there are candidates only when there is a box
+        return box_properties(self.box.centre, self.box.extents, self.box.corners)
 
     def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
         """(c,) bool: the hand meets the box (:class:`dsq.grasp.hull.ConvexCollider`, exact)."""

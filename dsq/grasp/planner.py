@@ -27,6 +27,49 @@ top-down grasp, 0 for a horizontal one). The second maps the quality onto [0, 1]
 default ``tie_weight`` 0.01, only reorders grasps whose approaches are within about 8° of each
 other near vertical (1 − cos 8° ≈ 0.01): top-down first, ties broken by antipodal quality.
 
+This is ranking ``"top_down"`` (:data:`RANKINGS`), the default, unchanged. Ranking
+``"weight_aware"`` also weighs the object's estimated weight. The geometry estimates its solid
+(:meth:`PlannerGeometry.mass_properties`, :mod:`dsq.grasp.mass`: uniform density): centre of
+mass g, volume V and radius R (the largest distance from g to the solid); the mass is
+m = ``density`` · V. For a candidate with contacts p, q, grasp centre h = (p + q) / 2, closing
+axis a (unit, the pose's y) and r = g − h, with gravity −m · G · n (G = 9.81 m/s²):
+
+    τ_a   = m · G · |a · (r × n)|                  gravity's torque about the closing axis (N·m)
+    τ_max = 2 · F · (2/3) · μ · ρ                  the two pads' torsional capacity (N·m)
+    d     = |r − (r · a) a|                        the centre of mass's distance to the closing line (m)
+
+    score = −z · n + tie_weight · (c − cos θ_max) / (1 − cos θ_max)
+            − lever_weight · d / R − DEMOTION · [τ_a > τ_max]
+
+with F = ``grip_force``, μ = ``pad_friction``, ρ = ``pad_radius`` (the trials' physics, cited at
+:data:`GRIP_FORCE`): 2 × 70 N × (2/3) × 0.5 × 8 mm = 0.373 N·m. A grasp whose static gravity
+torque exceeds the pads' capacity twists out of the fingers: DEMOTION (:data:`DEMOTION`, 10, or
+3 + tie_weight + lever_weight when that is more: beyond the span of the other terms, [−2, 1.01]
+by default) ranks every such grasp below all that hold, in their own order. d ranges over [0, R] (the closing line passes through two surface points), so the lever
+term costs at most ``lever_weight`` (default 1, as much as the top-down term gains from a
+horizontal to a vertical approach): among grasps of equal approach, the one nearest the centre
+of mass wins; and d is the lever of the worst-case gravity torque, m · G · d, if the object
+swings about the closing axis (a bottle held by its neck). The lever term needs no mass, so an
+error in the assumed density moves only the demotion. Ranking ``"torque_only"`` is the
+ablation without the lever term (``lever_weight`` ignored). The lift itself needs the pads'
+sliding friction to carry the weight, 2 · μ · F >= m · G (70 N against 6.5 N for the heaviest
+Table 4.3 object, the 0.665 kg hammer): :func:`lift_load` is that ratio, and :func:`plan` warns
+(:class:`HeavyObjectWarning`) when a weight-aware plan's object is heavier than even the best
+grasp can lift. Not modelled: the torsional capacity that the sliding load uses up (at that 9 %
+of the sliding friction, an elliptic friction cone keeps over 99 % of it), the pads' finite
+width, and inertial loads in transit.
+
+The DSQ planner's surface samples are shared between the parts by area; with ``part_floor``
+f > 0 (the weight-aware rankings' default, 0.5) each of the P parts first gets ⌊f · samples / P⌋
+of them (samples / (2P) at 0.5) and the rest go by area
+(:func:`dsq.grasp.antipodal.part_counts`), so that a small part (a bottle's neck, a mug's or a
+hammer's handle) gets candidates; the total stays ``samples``. ``"top_down"``'s default,
+f = 0, is the area-proportional draw exactly as before.
+
+The default ranking is :data:`DEFAULT_RANKING` (the thesis's); the trials' ranking is the
+``grasp.ranking`` param, a benchmark's choice (``benchmarks/grasp_ranking.py``) on instances
+and placements other than the test ones.
+
 A new planner is one module: a :class:`PlannerGeometry` subclass and a function that builds
 it and calls :func:`plan`.
 """
@@ -35,6 +78,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import warnings
 from abc import ABC, abstractmethod
 from dataclasses import dataclass, field
 from typing import Any, Callable
@@ -51,23 +95,74 @@ from dsq.grasp.hand import (
     load_panda_hand,
     table_collisions,
 )
+from dsq.grasp.mass import MassProperties
 
 __all__ = [
+    "DEFAULT_RANKING",
+    "DEMOTION",
+    "DENSITY",
+    "GRAVITY",
+    "GRIP_FORCE",
+    "LEVER_WEIGHT",
+    "PAD_FRICTION",
+    "PAD_RADIUS",
+    "RANKINGS",
     "TIE_WEIGHT",
+    "WEIGHT_PART_FLOOR",
     "Grasp",
+    "HeavyObjectWarning",
     "PlannerGeometry",
     "PlannerSettings",
     "Proposal",
     "first_passing",
     "grasp_scores",
     "grasps_from",
+    "lift_load",
     "plan",
     "rank",
+    "score_candidates",
+    "torsional_capacity",
     "unit",
+    "weight_terms",
 ]
 
 #: Weight of the normalised antipodal quality against the top-down term.
 TIE_WEIGHT = 0.01
+#: The rankings (module docstring): today's top-down one, the weight-aware one and its
+#: ablation without the lever term.
+RANKINGS = ("top_down", "weight_aware", "torque_only")
+#: The library's default ranking, the thesis's top-down one (so ``plan`` keeps its meaning for
+#: callers); the trials choose theirs with ``grasp.ranking``, decided by
+#: ``benchmarks/grasp_ranking.py`` on instances and placements other than the stage's.
+DEFAULT_RANKING = "top_down"
+#: The weight-aware rankings' default ``part_floor``: samples / (2 · parts) per part first.
+WEIGHT_PART_FLOOR = 0.5
+#: Weight of the lever term d / R against the top-down term (module docstring).
+LEVER_WEIGHT = 1.0
+#: What a grasp whose gravity torque exceeds the pads' capacity loses: more than the span of
+#: the other terms ([−2, 1.01] by default; 3 + tie_weight + lever_weight when that is more),
+#: so it ranks below every grasp that holds.
+DEMOTION = 10.0
+#: Standard gravity (m/s²).
+GRAVITY = 9.81
+#: The planner's grip assumptions, the trials' physics with the same sources (the planner does
+#: not import the simulator; tests/test_grasp_ranking.py checks that the two agree):
+#: the Franka Hand's continuous grip force (N) (Franka Emika, *Panda datasheet*, "Hand:
+#: continuous force 70 N, maximum force 140 N");
+GRIP_FORCE = 70.0
+#: the pads' sliding friction (top of the tabulated dry sliding ranges, Lust, *CDA3000
+#: Engineering Guide*, Table 7.21: wood on wood μ_k 0.30–0.50, steel on plastic μ_s 0.20–0.45);
+PAD_FRICTION = 0.5
+#: and the radius (m) of a pad's contact patch, half the 18 mm pad of the Franka finger's
+#: collision mesh; a uniform-pressure disc of radius r transmits at most (2/3)·μ·r·F of torque
+#: about its normal (Howe & Cutkosky, "Practical force-motion models for sliding
+#: manipulation", IJRR 1996).
+PAD_RADIUS = 0.008
+#: The assumed density (kg/m³) of an object of unknown mass: water's, a neutral prior for
+#: household objects (filled containers, fruit, wood and plastic lie within a factor of 2–3
+#: of it), not fitted to any trial object. The trials' meshes without a mass are simulated at
+#: ``grasp.density`` (500); the Table 4.3 objects at their YCB masses.
+DENSITY = 1000.0
 
 
 def _count(name: str, value: Any, allow_none: bool = False) -> None:
@@ -83,14 +178,19 @@ def _count(name: str, value: Any, allow_none: bool = False) -> None:
 class PlannerSettings:
     """The knobs every planner shares (each planner's own knobs are its geometry's).
 
-    ``samples`` surface samples (or observed points) seed the antipodal pairs, each pair gives
+    ``samples`` surface samples (or observed points) seed the antipodal pairs (a union's parts
+    get ``part_floor`` · samples / parts each first, the rest by area; None: the ranking's
+    default, :attr:`sample_floor`), each pair gives
     ``rotations`` poses spun about its closing line; of the candidates, best first, the first
     ``max_checked`` that pass the table and cheap tests go through the exact collision test;
     at most ``max_grasps`` grasps are returned (all that pass when None). Pairs are antipodal
     within ``max_angle`` (rad) and ``min_width`` <= width <= ``max_width`` (m); fingers open
     to width + ``clearance`` (m); a link closer than ``table_margin`` (m) to the table
-    collides; ``tie_weight`` weighs the quality in the score (module docstring). The box
-    planner has no samples or spins: it ignores ``samples`` and ``rotations``.
+    collides; ``tie_weight`` weighs the quality in the score (module docstring). ``ranking``
+    (:data:`RANKINGS`) picks the score; the weight-aware ones assume ``density`` (kg/m³), weigh
+    the lever by ``lever_weight`` and take the pads' torsional capacity from ``grip_force`` (N),
+    ``pad_friction`` and ``pad_radius`` (m) (module docstring). The box planner has no samples
+    or spins: it ignores ``samples``, ``part_floor`` and ``rotations``.
     """
 
     samples: int = 300
@@ -103,17 +203,36 @@ class PlannerSettings:
     clearance: float = CLEARANCE
     table_margin: float = TABLE_MARGIN
     tie_weight: float = TIE_WEIGHT
+    ranking: str = DEFAULT_RANKING
+    part_floor: float | None = None
+    density: float = DENSITY
+    lever_weight: float = LEVER_WEIGHT
+    grip_force: float = GRIP_FORCE
+    pad_friction: float = PAD_FRICTION
+    pad_radius: float = PAD_RADIUS
 
     def __post_init__(self) -> None:
         _count("samples", self.samples)
         _count("rotations", self.rotations)
         _count("max_checked", self.max_checked)
         _count("max_grasps", self.max_grasps, allow_none=True)
-        reals = ("max_angle", "min_width", "max_width", "clearance", "table_margin", "tie_weight")
+        if self.ranking not in RANKINGS:
+            raise ValueError(f"PlannerSettings: ranking must be one of {', '.join(RANKINGS)}, got {self.ranking!r}")
+        reals = ("max_angle", "min_width", "max_width", "clearance", "table_margin", "tie_weight", "density",
+                 "lever_weight", "grip_force", "pad_friction", "pad_radius")
+        if self.part_floor is not None:
+            reals += ("part_floor",)
         for name in reals:
             value = getattr(self, name)
             if isinstance(value, bool) or not isinstance(value, numbers.Real) or not math.isfinite(value):
                 raise ValueError(f"PlannerSettings: {name} must be a finite number, got {value!r}")
+        if self.part_floor is not None and not 0.0 <= self.part_floor <= 1.0:
+            raise ValueError(f"PlannerSettings: part_floor must be in [0, 1] or None, got {self.part_floor}")
+        if self.lever_weight < 0.0:
+            raise ValueError(f"PlannerSettings: lever_weight must be >= 0, got {self.lever_weight}")
+        for name in ("density", "grip_force", "pad_friction", "pad_radius"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"PlannerSettings: {name} must be > 0, got {getattr(self, name)}")
         if not 0.0 < self.max_angle < 0.5 * math.pi:
             raise ValueError(f"PlannerSettings: max_angle must be in (0, π/2) rad, got {self.max_angle}")
         if not 0.0 <= self.min_width <= self.max_width:
@@ -124,6 +243,14 @@ class PlannerSettings:
             raise ValueError(
                 f"PlannerSettings: clearance and tie_weight must be >= 0, got {self.clearance}, {self.tie_weight}"
             )
+
+    @property
+    def sample_floor(self) -> float:
+        """The share of ``samples`` split equally between a union's parts first: ``part_floor``,
+        or when None the ranking's own (0 for ``"top_down"``, :data:`WEIGHT_PART_FLOOR` else)."""
+        if self.part_floor is not None:
+            return float(self.part_floor)
+        return 0.0 if self.ranking == "top_down" else WEIGHT_PART_FLOOR
 
 
 @dataclass(frozen=True)
@@ -187,6 +314,13 @@ class PlannerGeometry(ABC):
         candidates that passed the first pass. Default: none."""
         return np.zeros(len(poses), dtype=bool)
 
+    def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
+        """The object's estimated solid (:mod:`dsq.grasp.mass`), for the weight-aware rankings,
+        given the support plane (``table_point`` (3,), unit ``table_normal`` (3,)). Only those
+        rankings call it; the default raises NotImplementedError."""
+        raise NotImplementedError(f"{type(self).__name__} has no mass_properties, which the weight-aware "
+                                  f"rankings need")
+
 
 def unit(vector: np.ndarray) -> np.ndarray:
     """``vector`` (3,) scaled to unit length (ValueError when it is zero or not finite)."""
@@ -209,6 +343,56 @@ def grasp_scores(
     floor = math.cos(max_angle)
     normalised = np.clip((np.asarray(quality) - floor) / (1.0 - floor), 0.0, 1.0)
     return top_down + tie_weight * normalised
+
+
+class HeavyObjectWarning(UserWarning):
+    """The estimated weight exceeds what the pads' sliding friction can lift (:func:`lift_load`)."""
+
+
+def torsional_capacity(settings: PlannerSettings) -> float:
+    """τ_max (N·m): the two pads' torsional friction, 2 · F · (2/3) · μ · ρ (module docstring)."""
+    return 2.0 * settings.grip_force * (2.0 / 3.0) * settings.pad_friction * settings.pad_radius
+
+
+def lift_load(mass: float, settings: PlannerSettings) -> float:
+    """m · G / (2 · μ · F): the share of the pads' sliding friction the weight of ``mass`` (kg)
+    needs; above 1 no grasp can lift it."""
+    return mass * GRAVITY / (2.0 * settings.pad_friction * settings.grip_force)
+
+
+def weight_terms(
+    poses: np.ndarray, contacts: np.ndarray, table_normal: np.ndarray, mass: MassProperties, density: float
+) -> tuple[np.ndarray, np.ndarray]:
+    """(τ_a (g,) N·m, d (g,) m): gravity's torque about each candidate's closing axis and the
+    centre of mass's distance to its closing line (module docstring), for gripper poses
+    (g, 4, 4) (closing axis: their y), ``contacts`` (g, 2, 3), unit ``table_normal`` (3,), the
+    solid ``mass`` and the assumed ``density`` (kg/m³)."""
+    axis = np.asarray(poses)[:, :3, 1]
+    lever = mass.centre - np.asarray(contacts).mean(axis=1)  # r = g − h, (g, 3)
+    torque = mass.mass(density) * GRAVITY * np.abs(np.einsum("gi,gi->g", axis, np.cross(lever, table_normal)))
+    along = np.einsum("gi,gi->g", lever, axis)
+    distance = np.sqrt(np.maximum(np.einsum("gi,gi->g", lever, lever) - along**2, 0.0))
+    return torque, distance
+
+
+def score_candidates(
+    candidates: GraspCandidates, table_normal: np.ndarray, settings: PlannerSettings,
+    mass: MassProperties | None = None,
+) -> np.ndarray:
+    """Scores (g,) of ``candidates`` under ``settings.ranking`` (module docstring); ``mass``
+    (the geometry's solid) is needed by the weight-aware rankings only."""
+    scores = grasp_scores(candidates.poses, candidates.quality, table_normal, settings.tie_weight, settings.max_angle)
+    if settings.ranking == "top_down":
+        return scores
+    normal = unit(table_normal)
+    if mass is None:
+        raise ValueError(f"ranking {settings.ranking!r} needs the object's mass properties")
+    torque, distance = weight_terms(candidates.poses, candidates.contacts, normal, mass, settings.density)
+    demotion = max(DEMOTION, 3.0 + settings.tie_weight + settings.lever_weight)
+    scores = scores - demotion * (torque > torsional_capacity(settings))
+    if settings.ranking == "weight_aware" and mass.radius > 0.0:
+        scores = scores - settings.lever_weight * np.minimum(distance / mass.radius, 1.0)
+    return scores
 
 
 def rank(scores: np.ndarray) -> np.ndarray:
@@ -276,7 +460,14 @@ def plan(
     if len(candidates) == 0:
         return []
     openings = grasp_openings(candidates.widths, hand, settings.clearance)
-    scores = grasp_scores(candidates.poses, candidates.quality, normal, settings.tie_weight, settings.max_angle)
+    mass = None
+    if settings.ranking != "top_down":
+        mass = geometry.mass_properties(np.asarray(table_point, dtype=np.float64).reshape(3), normal)
+        load = lift_load(mass.mass(settings.density), settings)
+        if load > 1.0:
+            warnings.warn(f"estimated mass {mass.mass(settings.density):.2f} kg needs {load:.2f} × the pads' "
+                          f"sliding friction to lift", HeavyObjectWarning, stacklevel=2)
+    scores = score_candidates(candidates, normal, settings, mass)
 
     def passes(chunk: np.ndarray) -> np.ndarray:
         poses, widths = candidates.poses[chunk], openings[chunk]

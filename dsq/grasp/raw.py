@@ -16,6 +16,11 @@ millimetres before the silhouette face within 15° of anti-parallel, and there t
 sparse and the estimated normals lean towards the camera). An empty list is a valid result
 and means "no grasp found"; no contact is invented on unseen surfaces.
 
+The weight-aware rankings (:mod:`dsq.grasp.planner`) need the object's centre of mass and
+volume, which the observed points alone do not give: the raw planner takes the hull baseline's
+completion for them (the points' hull extruded to the table, :func:`dsq.grasp.hull.support_hull`),
+and nothing else from it; with no such hull, the points' centroid and zero weight.
+
 Everything is vectorised: candidate pairs are screened as dense samples × points matrices
 (normals facing each other, width in range: two GEMMs per chunk of samples), the contact-line
 test and the best partner per sample are array operations on the survivors, and the
@@ -31,6 +36,8 @@ import open3d as o3d
 
 from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps
 from dsq.grasp.hand import PandaHand
+from dsq.grasp.hull import support_hull
+from dsq.grasp.mass import MassProperties, convex_properties
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
 
 #: Neighbourhood of the normal estimate: radius (m) and at most this many neighbours.
@@ -221,6 +228,15 @@ class RawGeometry(PlannerGeometry):
             self.points, normals, chosen, settings.max_angle, settings.min_width, settings.max_width
         )
         return Proposal(pair_grasps(pairs, settings.rotations), self.points)
+
+    def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
+        """The observed points' solid: their hull extruded to the table (the hull baseline's
+        completion, :func:`dsq.grasp.hull.support_hull`) at uniform density; the points'
+        centroid and zero volume when that hull has none (module docstring)."""
+        polytope = support_hull(self.points, table_point, table_normal)
+        if polytope is None:
+            return MassProperties.of(0.0, self.points.mean(axis=0), self.points)
+        return convex_properties(polytope.vertices, polytope.faces)
 
     def cheap_collisions(
         self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray

@@ -3,7 +3,9 @@
 :class:`UnionGeometry` is the union's part of the planner skeleton
 (:func:`dsq.grasp.planner.plan`): area-weighted samples of the union's outer surface with
 analytic normals, antipodal pairs along the normals to the union's farthest exit
-(:mod:`dsq.grasp.antipodal`); as cheap test the sound pre-filter (surface samples inside boxes
+(:mod:`dsq.grasp.antipodal`; a floor of samples per part with ``part_floor``); its solid for
+the weight-aware rankings from the parts' meshes less their overlaps (:mod:`dsq.grasp.mass`);
+as cheap test the sound pre-filter (surface samples inside boxes
 inscribed in the links, :func:`dsq.grasp.hand.certain_collisions`), as exact test fcl on the
 parts' meshes (:class:`dsq.grasp.hand.ObjectCollider`). :func:`plan_grasps` builds it and
 runs the skeleton. The score, ranking and :class:`Grasp` live in :mod:`dsq.grasp.planner`
@@ -18,6 +20,7 @@ import numpy as np
 
 from dsq.grasp.antipodal import antipodal_pairs, pair_grasps, union_surface_samples
 from dsq.grasp.hand import ObjectCollider, PandaHand, certain_collisions
+from dsq.grasp.mass import MassProperties, union_properties
 from dsq.grasp.planner import (
     TIE_WEIGHT,
     Grasp,
@@ -56,16 +59,25 @@ class UnionGeometry(PlannerGeometry):
             raise ValueError("plan_grasps needs at least one DSQ")
         self.dsqs = list(dsqs)
         self.meshes = [dsq_mesh(d, mesh_resolution) for d in self.dsqs]
+        self._mass: MassProperties | None = None
 
     def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: PandaHand) -> Proposal:
         """``settings.samples`` outer-surface samples (n, 3), n <= samples, their pairs to the
         farthest exit and ``rotations`` poses each; the samples feed the cheap test."""
         areas = np.array([m.area for m in self.meshes])
-        points, normals, _ = union_surface_samples(self.dsqs, settings.samples, rng, areas=areas)
+        points, normals, _ = union_surface_samples(self.dsqs, settings.samples, rng, areas=areas,
+                                                   floor=settings.sample_floor)
         pairs = antipodal_pairs(
             self.dsqs, points, normals, settings.max_angle, settings.min_width, settings.max_width
         )
         return Proposal(pair_grasps(pairs, settings.rotations), points)
+
+    def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
+        """The union's solid from the parts' meshes less their overlaps
+        (:func:`dsq.grasp.mass.union_properties`); the table is not needed."""
+        if self._mass is None:
+            self._mass = union_properties(self.dsqs, self.meshes)
+        return self._mass
 
     def cheap_collisions(
         self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray

@@ -12,7 +12,7 @@ from typing import Any, Sequence
 
 from dsq.methods import HEADLINE, METHODS
 
-__all__ = ["comparison_sentence", "grasp_section"]
+__all__ = ["comparison_sentence", "engine_table", "grasp_section", "sensitivity_table"]
 
 #: Significance level of the paired comparisons.
 ALPHA = 0.05
@@ -93,9 +93,54 @@ def _comparison_table(comparisons: Sequence[dict[str, Any]]) -> str:
     return "\n".join(lines)
 
 
+def sensitivity_table(rows: Sequence[dict[str, Any]]) -> str:
+    """The physics sweep (rows of ``sensitivity.csv``) as a Markdown table with a lead-in; ""
+    when the sweep did not run."""
+    if not rows:
+        return ""
+    lines = ["| setting | finger μ | pad radius (mm) | torsional coefficient (mm) | method | successes | "
+             "defaults, same placements | only this | only the defaults | McNemar exact p |",
+             "|---|---|---|---|---|---|---|---|---|---|"]
+    for r in rows:
+        lines.append(f"| {r['setting']} | {float(r['finger_friction']):g} | {float(r['pad_radius_mm']):g} | "
+                     f"{float(r['finger_torsion_mm']):.2f} | {_label(r['method'])} | {_cell(r)} | "
+                     f"{int(r['default_successes'])}/{int(r['trials'])} | {int(r['only_this'])} | "
+                     f"{int(r['only_default'])} | {float(r['p']):.3g} |")
+    return ("Physics sensitivity (a measurement, not the trials' settings: the table above keeps the sourced "
+            "70 N, μ 0.5 and 8 mm pad patch). The first placements of every Table 4.3 object rerun with one "
+            "finger constant changed at a time, compared with the defaults on the same placements:\n\n"
+            + "\n".join(lines))
+
+
+def engine_table(agreement: dict[str, dict[str, Any]]) -> str:
+    """The MuJoCo / Bullet agreement (``metrics.json``'s ``engine_agreement``) as a Markdown
+    table with a lead-in and the disagreeing trials; "" when nothing was replayed."""
+    if not agreement:
+        return ""
+    lines = ["| set | method | replayed | agree | rate | MuJoCo held / slipped / dropped | "
+             "Bullet held / slipped / dropped |", "|---|---|---|---|---|---|---|"]
+    listed = []
+    for set_name in sorted(agreement, key=lambda name: name != "thesis"):
+        for method, e in agreement[set_name].items():
+            counts = {k: " / ".join(str(int(e[k][v])) for v in ("held", "slipped_on_lift", "dropped_in_transit"))
+                      for k in ("mujoco", "bullet")}
+            lines.append(f"| {set_name} | {_label(method)} | {int(e['replayed'])} | {int(e['agree'])} | "
+                         f"{float(e['rate']):.1%} | {counts['mujoco']} | {counts['bullet']} |")
+            listed += [f"`{d['trial_id']}` (MuJoCo {d['mujoco'].replace('_', ' ')}, Bullet "
+                       f"{d['bullet'].replace('_', ' ')})" for d in e["disagreements"]]
+    shown = "; ".join(listed) if listed else "none"
+    return ("Second physics engine: every trial that closed the hand on its object, its executed grasp "
+            "replayed in Bullet (pybullet) from the settled pose with the same pieces, mass, friction, "
+            "grip force, lift and carry (docs/engine_agreement.md). A verdict is held (through the lift "
+            "and the carry), slipped on the lift, or dropped in transit:\n\n" + "\n".join(lines)
+            + f"\n\nThe trials where the engines disagree: {shown}.")
+
+
 def grasp_section(grasp: dict[str, Any], per_object: Sequence[dict[str, Any]], failures: Sequence[dict[str, Any]],
-                  comparisons: Sequence[dict[str, Any]], thesis: dict[str, Any]) -> str:
-    """The REPORT.md section of stage ``grasp`` from its metrics and CSV rows."""
+                  comparisons: Sequence[dict[str, Any]], thesis: dict[str, Any],
+                  sensitivity: Sequence[dict[str, Any]] = ()) -> str:
+    """The REPORT.md section of stage ``grasp`` from its metrics and CSV rows (``sensitivity``:
+    the rows of ``sensitivity.csv``)."""
     methods = list(dict.fromkeys(r["method"] for r in per_object))  # the params' order
     robot = thesis.get("grasp") or {}
     parts = []
@@ -142,6 +187,10 @@ Failure stages (where the unsuccessful trials stopped):
 {_failure_table(failures)}
 
 {chr(10).join(timing)}
+
+{engine_table(grasp.get("engine_agreement", {}))}
+
+{sensitivity_table(sensitivity)}
 
 Measured on {grasp['hardware']}, {grasp['workers']} worker process(es) running at once.
 

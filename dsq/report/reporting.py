@@ -335,7 +335,8 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
         grasp = _json(reports / "grasp" / "metrics.json")
         text += "\n" + grasp_section(grasp, _csv(reports / "grasp" / "summary.csv"),
                                      _csv(reports / "grasp" / "failures.csv"),
-                                     _csv(reports / "grasp" / "comparisons.csv"), thesis)
+                                     _csv(reports / "grasp" / "comparisons.csv"), thesis,
+                                     _csv(reports / "grasp" / "sensitivity.csv"))
         metrics["grasp"] = grasp
     text += "\n" + _environment_section(ev, metrics.get("grasp", {}))
     return text, metrics

@@ -14,8 +14,10 @@ this module adds what a URDF cannot say:
   ``finger_width`` = q_finger1 + q_finger2, i.e. the distance between the finger pads in
   metres (0–0.08; force ± the Franka Hand's continuous 70 N, gains that reach it within
   5 mm of squeeze: :class:`dsq.sim.physics.TrialPhysics`; the URDF's finger effort, 20 N,
-  is a simulation default, not the hand's rating). The URDF's ``<mimic>`` becomes a joint equality finger2 = finger1 (MuJoCo
-  does this), so the fingers move symmetrically.
+  is a simulation default, not the hand's rating, and MuJoCo's import of it as a ±20 N
+  limit on each finger joint is lifted to the grip force: :func:`apply_physics`). The URDF's
+  ``<mimic>`` becomes a joint equality finger2 = finger1 (MuJoCo does this), made as stiff as
+  the finger contacts (:data:`FINGER_SOLREF`), so the fingers move as the hand's one rack does.
 - **Gravity compensation** (``gravcomp = 1`` on every robot body), as the Panda's own
   controller does, so the servos' steady-state error is not a gravity sag; and an
   ``armature`` of 0.1 kg·m² on the arm joints, standing in for the motors' reflected rotor
@@ -204,6 +206,17 @@ def apply_physics(spec: mujoco.MjSpec, physics: TrialPhysics) -> None:
     act = spec.actuator(GRIPPER_ACTUATOR)
     act.set_to_position(kp=kp, kv=kv)
     act.forcelimited, act.forcerange = True, [-physics.grip_force, physics.grip_force]
+    # The URDF's finger joints carry effort="20", which MuJoCo imports as a ±20 N limit on the
+    # actuator force each joint passes on: without this, the fingers squeezed with 20 N
+    # whatever the servo's limit. The hand's grasp force is the datasheet's (physics.grip_force).
+    for name in FINGER_JOINTS:
+        joint = spec.joint(name)
+        joint.actfrclimited, joint.actfrcrange = True, [-physics.grip_force, physics.grip_force]
+    # The fingers are one rack on one motor: the URDF's <mimic> equality, as stiff as MuJoCo
+    # advises (the finger contacts' time constant); at its default 20 ms, the finger that
+    # touches first runs ahead of the other under 70 N and shoves the object aside.
+    for equality in spec.equalities:
+        equality.solref = list(FINGER_SOLREF)
     for geom in spec.geoms:
         if geom.parent.name in FINGER_BODIES:
             geom.friction = list(physics.finger)

@@ -74,13 +74,15 @@ def torsional_friction(mu: float, radius: float = FINGER_PAD_RADIUS) -> float:
 class TrialPhysics:
     """The grip and contact constants of a trial scene: ``grip_force`` (N), ``finger_friction``
     and ``object_friction`` (sliding μ of the finger pads and of the object and world),
-    ``rolling`` (m). The defaults are the sourced values above; only the physics benchmark
-    changes them."""
+    ``pad_radius`` (m, the finger pads' contact patch, which sets their torsional friction)
+    and ``rolling`` (m). The defaults are the sourced values above; only the physics
+    benchmark and the grasp stage's sensitivity sweep (``grasp.sensitivity``) change them."""
 
     grip_force: float = GRIP_FORCE
     finger_friction: float = SLIDING_FRICTION
     object_friction: float = SLIDING_FRICTION
     rolling: float = ROLLING_LEVER_ARM
+    pad_radius: float = FINGER_PAD_RADIUS
 
     def __post_init__(self) -> None:
         if not 0.0 < self.grip_force <= GRIP_FORCE_MAX:
@@ -88,11 +90,13 @@ class TrialPhysics:
         for name in ("finger_friction", "object_friction"):
             if not 0.0 < getattr(self, name) <= 2.0:
                 raise ValueError(f"{name} {getattr(self, name)} outside (0, 2]")
+        if not 0.0 < self.pad_radius <= 0.02:
+            raise ValueError(f"pad_radius {self.pad_radius} m outside (0, 0.02] (the Franka pad is 18 mm long)")
 
     @property
     def finger(self) -> tuple[float, float, float]:
         """MuJoCo friction (sliding, torsional m, rolling m) of the finger pads (condim 4: no rolling)."""
-        return (self.finger_friction, torsional_friction(self.finger_friction), 0.0001)
+        return (self.finger_friction, torsional_friction(self.finger_friction, self.pad_radius), 0.0001)
 
     @property
     def object(self) -> tuple[float, float, float]:

@@ -90,6 +90,10 @@ class SceneConfig:
     camera_fovy: float = 59.0
     timestep: float = 0.002
 
+    def mass_of(self, geometry: ObjectGeometry) -> float:
+        """The object's mass (kg): ``object_mass``, else ``density`` × the solid's volume."""
+        return self.density * geometry.volume if self.object_mass is None else self.object_mass
+
 
 @dataclass
 class Scene:
@@ -167,19 +171,17 @@ _NATIVE = {
 }
 
 
-def _add_object(spec: mujoco.MjSpec, geometry: ObjectGeometry, pose: np.ndarray, cfg: SceneConfig) -> None:
-    """The free object body, one geom per convex piece, mass = ``object_mass`` or density ×
-    solid volume."""
-    pos, quat = pose_to_pos_quat(pose)
-    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=list(pos), quat=list(quat))
-    body.add_freejoint(name=OBJECT_JOINT)
-    # One density for all pieces such that their total mass is the object's mass.
-    mass = cfg.density * geometry.volume if cfg.object_mass is None else cfg.object_mass
+def add_object_geoms(spec: mujoco.MjSpec, body: mujoco.MjsBody, geometry: ObjectGeometry, mass: float,
+                     cfg: SceneConfig, prefix: str = "object") -> None:
+    """One geom per convex piece of ``geometry`` on ``body``, named ``{prefix}_piece{k}`` (its
+    meshes ``{prefix}_hull{k}``), at one density that gives the pieces ``mass`` (kg), with the
+    object's collision bits, friction and ``object_condim`` of ``cfg``. Any scene with free
+    objects builds them here (this one, :mod:`dsq.clutter.scene`)."""
     density = mass / geometry.pieces_volume
-    for i, piece in enumerate(geometry.pieces):
-        kw: dict = dict(name=f"object_piece{i}", density=density, rgba=[0.8, 0.3, 0.2, 1.0])
+    for k, piece in enumerate(geometry.pieces):
+        kw: dict = dict(name=f"{prefix}_piece{k}", density=density, rgba=[0.8, 0.3, 0.2, 1.0])
         if piece.kind == "mesh":
-            mesh = spec.add_mesh(name=f"object_hull{i}")
+            mesh = spec.add_mesh(name=f"{prefix}_hull{k}")
             mesh.uservert = np.asarray(piece.vertices, dtype=np.float64).ravel().tolist()
             mesh.userface = np.asarray(piece.faces, dtype=np.int32).ravel().tolist()
             mesh.inertia = mujoco.mjtMeshInertia.mjMESH_INERTIA_CONVEX
@@ -191,6 +193,15 @@ def _add_object(spec: mujoco.MjSpec, geometry: ObjectGeometry, pose: np.ndarray,
         geom.contype, geom.conaffinity = panda.WORLD_BIT, panda.WORLD_BIT | panda.ROBOT_BIT
         geom.friction = list(cfg.physics.object)
         geom.condim = cfg.object_condim  # 6 makes the torsional and rolling friction act
+
+
+def _add_object(spec: mujoco.MjSpec, geometry: ObjectGeometry, pose: np.ndarray, cfg: SceneConfig) -> None:
+    """The free object body, one geom per convex piece, mass = ``object_mass`` or density ×
+    solid volume."""
+    pos, quat = pose_to_pos_quat(pose)
+    body = spec.worldbody.add_body(name=OBJECT_BODY, pos=list(pos), quat=list(quat))
+    body.add_freejoint(name=OBJECT_JOINT)
+    add_object_geoms(spec, body, geometry, cfg.mass_of(geometry), cfg)
 
 
 def _add_camera(body: mujoco.MjsBody, name: str, cv_pose: np.ndarray, fovy: float) -> None:

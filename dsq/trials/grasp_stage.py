@@ -28,9 +28,17 @@ from dsq.atomic import path_inside
 from dsq.config import Field, validate
 from dsq.estimate.methods import ESTIMATORS, CloudEstimates, EstimateSettings
 from dsq.estimate.table import TablePlane
+from dsq.grasp.planner import DEFAULT_RANKING
 from dsq.methods import HEADLINE, METHODS, table_methods
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
+from dsq.trials.engine_agreement import mujoco_verdict, replay_trial, summarise_agreement
+from dsq.trials.sensitivity import (
+    SENSITIVITY_COLUMNS,
+    SensitivitySettings,
+    sensitivity_jobs,
+    summarise_sensitivity,
+)
 from dsq.trials.trial import FAILURE_STAGES, TrialSettings, trial_scene_config
 from dsq.trials.trial_stats import PairedComparison, paired_comparison, wilson_interval
 from dsq.workers import Backend, run_in_workers
@@ -41,7 +49,8 @@ FIELDS: list[Field] = params_schema.GRASP
 @dataclass(frozen=True)
 class GraspSettings:
     """The ``grasp`` section, the methods' ``estimate`` settings, the cameras' ``render``
-    settings and the seed (``mesh_sets``: the checked entries, :func:`params_schema.check_mesh_sets`)."""
+    settings and the seed (``mesh_sets``: the checked entries, :func:`params_schema.check_mesh_sets`;
+    ``sensitivity``: the optional physics sweep, :mod:`dsq.trials.sensitivity`)."""
 
     objects: tuple[str, ...]
     trials_per_object: int
@@ -57,6 +66,8 @@ class GraspSettings:
     render: RenderSettings
     seed: int
     mesh_sets: tuple[Any, ...] = ()
+    sensitivity: SensitivitySettings = SensitivitySettings()
+    ranking: str = DEFAULT_RANKING
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "GraspSettings":
@@ -65,14 +76,16 @@ class GraspSettings:
         sets = tuple(params_schema.check_mesh_sets(params))
         settings = params_schema.build_settings(cls, params, "grasp", estimate=EstimateSettings.from_params(params),
                                                 render=RenderSettings.from_params(params),
-                                                seed=params_schema.seed_of(params), mesh_sets=sets)
+                                                seed=params_schema.seed_of(params), mesh_sets=sets,
+                                                sensitivity=SensitivitySettings())
         params_schema.check_grasp_methods(settings.methods, table_methods("trials"))
-        return settings
+        return dataclasses.replace(settings, sensitivity=SensitivitySettings.from_params(params, settings.methods))
 
     def trial(self, mass: float | None, physics: Any = None) -> TrialSettings:
         """The settings of one trial of an object of ``mass`` (kg; None: by density)."""
         return TrialSettings(camera=self.camera, grasp_samples=self.grasp_samples, max_attempts=self.max_attempts,
-                             log_rate=self.log_rate, scene=trial_scene_config(self.density, mass, physics))
+                             log_rate=self.log_rate, scene=trial_scene_config(self.density, mass, physics),
+                             ranking=self.ranking)
 
     def record(self) -> dict[str, Any]:
         """The settings as plain values, for the trial logs' metadata."""
@@ -85,8 +98,9 @@ class GraspSettings:
 class TrialJob:
     """One trial to run: its id, object (a :class:`dsq.trials.trial_objects.TrialObject`),
     method, placement seed, where its log goes, and its ``physics``
-    (:class:`dsq.sim.physics.TrialPhysics`; None: the sourced defaults, which the stage
-    always uses; only the physics benchmark sets it)."""
+    (:class:`dsq.sim.physics.TrialPhysics`; None: the sourced defaults, which the main table
+    always uses; the sensitivity sweep and the physics benchmark set it); ``replay``: whether
+    the executed grasp is replayed in Bullet (:mod:`dsq.trials.engine_agreement`)."""
 
     trial_id: str
     obj: Any
@@ -94,6 +108,7 @@ class TrialJob:
     seed: int
     log_path: str
     physics: Any = None
+    replay: bool = True
 
 
 # --------------------------------------------------------------------------- worker side
@@ -164,15 +179,21 @@ def _run_job(job: TrialJob, settings: GraspSettings, perceive: Any = None) -> di
     obj = job.obj
     metadata = {"trial_id": job.trial_id, "object": obj.name, "class": obj.cls, "set": obj.set, "source": obj.source,
                 "method": job.method, "seed": job.seed, "params": settings.record()}
+    trial = settings.trial(obj.mass, job.physics)
     with TrialLogger(Path(job.log_path), metadata) as log:
         result = run_trial(_geometry(obj), np.asarray(obj.mesh.vertices), obj.parts, job.method,
-                           rng_for(job.seed), settings.trial(obj.mass, job.physics),
-                           perceive or _perceive(settings.render), _estimator(job.method, settings.estimate), log)
+                           rng_for(job.seed), trial, perceive or _perceive(settings.render),
+                           _estimator(job.method, settings.estimate), log)
+    verdict = mujoco_verdict(result.success, result.failure_stage)
+    bullet = None
+    if job.replay and verdict is not None and result.chosen is not None:
+        bullet = replay_trial(_geometry(obj), trial, result.settled_pose, result.chosen)
     return {
         "trial_id": job.trial_id, "object": obj.name, "class": obj.cls, "set": obj.set, "seed": job.seed,
         "method": job.method, "success": result.success, "failure_stage": result.failure_stage,
         "plan_ms": result.plan_ms, "log": job.log_path, "estimate_ms": result.estimate_ms, "wall_s": result.wall_s,
         "candidates": result.candidates, "observed_points": result.observed_points, "source": obj.source,
+        "mujoco_verdict": verdict, "bullet_verdict": bullet,
     }
 
 
@@ -341,8 +362,9 @@ def check_mesh_objects(objects: Sequence[Any], settings: GraspSettings) -> None:
 def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, root: Path = Path("."),
                     progress: bool = False) -> dict[str, Any]:
     """Run stage ``grasp``: write ``out_dir``/{trials.parquet, summary.csv, failures.csv,
-    comparisons.csv, metrics.json, logs/} and return the metrics (the figures are the report
-    stage's)."""
+    comparisons.csv, sensitivity.csv, metrics.json, logs/} and return the metrics (the
+    figures are the report stage's). The physics sweep's trials (``grasp.sensitivity``) run
+    beside the main table's and appear only in ``sensitivity.csv`` and the metrics."""
     import pyarrow as pa
     import pyarrow.parquet as pq
 
@@ -372,9 +394,11 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     open_results_dir(out_dir)
     with atomic_dir(out_dir / "logs", "grasp") as logs:
         jobs = trial_jobs(objects, settings.methods, settings.trials_per_object, settings.seed, logs)
-        rows = run_jobs(jobs, settings, backend, models_dir, progress)
+        sweep = sensitivity_jobs(jobs, settings.sensitivity, logs) if settings.sensitivity.active else []
+        every = run_jobs(jobs + sweep, settings, backend, models_dir, progress)
+        rows, sweep_rows = every[: len(jobs)], every[len(jobs):]
         final = out_dir / "logs"
-        for r in rows:
+        for r in every:
             r["log"] = str(final / Path(r["log"]).name)
         for stray in logs.glob(".*.mcap.*.tmp"):  # half a log, from a Ray worker lost mid-trial (retried)
             stray.unlink()
@@ -385,6 +409,8 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     write_csv(failures, out_dir / "failures.csv")
     # No headline method among the methods (or nothing beside it): a header line, no comparisons.
     write_csv(comparisons, out_dir / "comparisons.csv", columns=COMPARISON_COLUMNS)
+    sensitivity = summarise_sensitivity(rows, sweep_rows, settings.sensitivity) if sweep_rows else []
+    write_csv(sensitivity, out_dir / "sensitivity.csv", columns=SENSITIVITY_COLUMNS)
     metrics = {
         "sets": headline,
         "comparisons": comparisons,
@@ -394,6 +420,9 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
                                                "mass_kg": None if o.mass is None else round(float(o.mass), 4)}
                       for o in objects},
         "trials": len(rows),
+        "engine_agreement": summarise_agreement(rows),
+        "sensitivity": sensitivity,
+        "sensitivity_trials": len(sweep_rows),
         **run_record(started, settings.workers, params_schema.profile_of(params)),
     }
     write_json(metrics, out_dir / "metrics.json")

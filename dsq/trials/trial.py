@@ -47,7 +47,7 @@ import numpy as np
 from dsq.cloud.frames import invert_transform
 from dsq.grasp.hull import plan_hull_grasps
 from dsq.grasp.obb import plan_obb_grasps
-from dsq.grasp.planner import PlannerSettings
+from dsq.grasp.planner import DEFAULT_RANKING, PlannerSettings
 from dsq.grasp.raw import plan_raw_grasps
 from dsq.grasp.selection import Grasp, plan_grasps
 from dsq.methods import METHODS as REGISTRY
@@ -125,6 +125,8 @@ class TrialSettings:
     lift: float = 0.10
     carry_height: float = 0.30
     push_tolerance: float = 0.02
+    #: The planners' ranking (:data:`dsq.grasp.planner.RANKINGS`): the ``grasp.ranking`` param.
+    ranking: str = DEFAULT_RANKING
 
 
 @dataclass
@@ -383,7 +385,9 @@ def run_trial(
         return outcome.result(scene.data.time, False, "no_grasp")
 
     plan = _reachable(scene, grasps, settings)
-    chosen = None if plan is None else {**plan.grasp.to_json(), "pose": plan.pose.tolist()}
+    # As executed (turned half a turn when that one was reachable), with the fingers' opening.
+    chosen = None if plan is None else {**plan.grasp.to_json(), "pose": plan.pose.tolist(),
+                                        "opening": float(plan.grasp.opening)}
     outcome.chosen = chosen
     if log is not None:
         log.grasps(t, [g.to_json() for g in grasps[:20]], chosen)
@@ -440,7 +444,7 @@ def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], sett
         outcome.log.primitives(t, dsqs)
 
     began = time.perf_counter()
-    planner = PlannerSettings(samples=settings.grasp_samples)
+    planner = PlannerSettings(samples=settings.grasp_samples, ranking=settings.ranking)
     if method in POINT_PLANNERS:
         grasps = POINT_PLANNERS[method](points, view.table_point, view.table_normal, rng, viewpoint=view.viewpoint,
                                         settings=planner) if len(points) else []
