@@ -25,7 +25,10 @@ def test_every_error_class_derives_from_the_root() -> None:
     for name in _dsq_modules():
         module = importlib.import_module(name)
         for cls_name, cls in inspect.getmembers(module, inspect.isclass):
-            if cls.__module__ == name and issubclass(cls, Exception) and not cls_name.startswith("_"):
+            # Warning categories (e.g. dsq.grasp.planner.HeavyObjectWarning) are not errors:
+            # they are filtered with the warnings module, never raised at a user.
+            if cls.__module__ == name and issubclass(cls, Exception) and not issubclass(cls, Warning) \
+                    and not cls_name.startswith("_"):
                 found[f"{name}.{cls_name}"] = cls
     assert len(found) >= 18, sorted(found)
     strays = [n for n, c in found.items() if not issubclass(c, DsqError)]

@@ -230,3 +230,28 @@ def test_a_trials_carry_stays_within_the_cartesian_limits(monkeypatch: pytest.Mo
     # docs/trials.md quotes this carry's peak: about 0.7 m/s, well under the 1.7 m/s limit.
     assert 0.5 < speed.max() < limits.TRANSLATION_VELOCITY
     assert spin.max() < limits.ROTATION_VELOCITY and acceleration.max() < limits.TRANSLATION_ACCELERATION
+
+
+def test_the_free_fingers_close_at_the_hands_speed_without_chatter() -> None:
+    from dsq.sim.scene import SceneConfig, build_scene
+
+    scene = build_scene(config=SceneConfig())
+    model, data = scene.model, scene.data
+    panda.set_configuration(model, data, panda.HOME, 0.04)
+    widths, forces = [], []
+
+    def watch(d: mujoco.MjData) -> None:
+        widths.append(panda.gripper_width(model, d))
+        forces.append(float(d.actuator_force[panda.gripper_actuator_id(model)]))
+
+    motion.close_gripper(model, data, max_time=0.6, observer=watch)
+    # Mid-stroke, the pads close at the commanded speed (the servo lags the target by a
+    # constant), not at the ~0.4 m/s a saturated servo reached, and the force never flips sign.
+    rate = -np.diff(widths[100:250]) / model.opt.timestep
+    assert rate.mean() == pytest.approx(motion.CLOSING_SPEED, rel=0.05)
+    assert np.all(np.asarray(forces[5:]) <= 1e-9) and max(abs(f) for f in forces) < panda_force_limit(model)
+
+
+def panda_force_limit(model: mujoco.MjModel) -> float:
+    """The width servo's force limit (N)."""
+    return float(model.actuator_forcerange[panda.gripper_actuator_id(model)][1])

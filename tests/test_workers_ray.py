@@ -1,6 +1,7 @@
 """dsq.workers' ``ray`` backend (dsq/workers_ray.py) on a local Ray instance: the same trial
-rows as the local backend, a killed worker's job run again and counted once, initialisation
-once per Ray worker process, and a one-line error naming the extra when Ray is missing.
+rows as the local backend (one local worker against two Ray workers), a killed worker's job
+run again and counted once, initialisation once per Ray worker process, and a one-line error
+naming the extra when Ray is missing.
 
 The Ray tests are skipped only where the optional extra is not installed
 (``pip install -e ".[cluster]"``; ``bash bootstrap.sh test``, which CI runs, installs it)."""
@@ -60,6 +61,7 @@ def _dies_once(job: tuple[int, str]) -> tuple[int, int]:
 
 
 def test_ray_gives_the_local_backends_trial_rows(local_ray, tmp_path: Path) -> None:
+    """The same trial rows on one local worker as on two Ray workers."""
     from dsq.config import load_params
     from dsq.objects.primitives import Primitive, primitive_dsq
     from dsq.shape.surface import dsq_mesh
@@ -73,7 +75,10 @@ def test_ray_gives_the_local_backends_trial_rows(local_ray, tmp_path: Path) -> N
                       mass=0.2)
     rows = {}
     for name in ("local", "ray"):
-        run = {**params, "cluster": {"backend": name, "address": ""}}
+        # One local worker against two Ray workers: neither the backend nor the worker count
+        # may change an outcome (same params and seed, same rows).
+        run = {**params, "cluster": {"backend": name, "address": ""},
+               "grasp": {**params["grasp"], "workers": 1 if name == "local" else 2}}
         (tmp_path / name).mkdir()
         jobs = trial_jobs([box], ["gt", "obb"], 2, 7, tmp_path / name)  # 4 trials, 2 placements: 2 tasks
         rows[name] = run_jobs(jobs, GraspSettings.from_params(run), Backend.from_params(run), tmp_path / "no-models")

@@ -42,8 +42,8 @@ least half the lift above where it was at the close.
   ``<mimic>``, and each is driven by a force-limited position motor at
   ``physics.grip_force``, the force the MuJoCo model's width servo is set to apply to each
   finger once the squeeze exceeds 5 mm (docs/engine_agreement.md notes what MuJoCo's
-  finger joints let through). The free fingers close at :data:`CLOSING_SPEED` each, the
-  rate at which MuJoCo's saturated servo closes them. Gravity on the hand is cancelled by an
+  finger joints let through). The free fingers close at :data:`CLOSING_SPEED` each, half
+  the rate at which the trials' width target closes. Gravity on the hand is cancelled by an
   external force every step, as MuJoCo's ``gravcomp`` does.
 
 **Driving the hand.** A fixed constraint between the hand and the world, moved every step
@@ -101,7 +101,7 @@ import trimesh
 from scipy.spatial import ConvexHull, HalfspaceIntersection
 from scipy.spatial.transform import Rotation
 
-from dsq.sim import panda
+from dsq.sim import motion, panda
 from dsq.sim.collision import CollisionPiece, ObjectGeometry
 from dsq.sim.physics import TrialPhysics
 
@@ -145,9 +145,9 @@ ELLIPSOID_SUBDIVISIONS = 3
 SETTLE_TIME = 0.2
 #: Hold (s) after the lift and after the carry before each check, as the trial holds.
 HOLD_TIME = 0.2
-#: Free closing speed (m/s) of each finger: MuJoCo's saturated width servo closes the hand
-#: at about 0.4 m/s of width (it alternates ±70 N each 2 ms step; measured), 0.2 m/s a finger.
-CLOSING_SPEED = 0.2
+#: Free closing speed (m/s) of each finger: half the width speed of the trials' closing
+#: (:data:`dsq.sim.motion.CLOSING_SPEED`, 0.05 m/s of pad separation).
+CLOSING_SPEED = 0.5 * motion.CLOSING_SPEED
 #: The trial's stall test of the close (:func:`dsq.sim.motion.close_gripper`): width speed
 #: (m/s) below which the fingers count as stalled, for how long (s), after at least (s), at most (s).
 STALL_SPEED, STALL_TIME, CLOSE_MIN_TIME, CLOSE_MAX_TIME = 2e-3, 0.05, 0.1, 1.5

@@ -51,6 +51,9 @@ import numpy as np
 
 from dsq.sim import limits, panda
 
+#: Closing speed (m/s of pad separation) of the width target: half the Franka Hand's 0.1 m/s
+#: maximum (libfranka ``Gripper::grasp`` speed limit), the speed the servo's gains were sized for.
+CLOSING_SPEED = 0.05
 #: Called after every physics step (e.g. to record joint states); None: nothing.
 Observer = Optional[Callable[[mujoco.MjData], None]]
 
@@ -397,21 +400,28 @@ def close_gripper(
     min_time: float = 0.1,
     observer: Observer = None,
 ) -> float:
-    """Command the gripper fully closed and step until the fingers stall: the width changes
-    slower than ``stall_speed`` (m/s) for ``stall_time`` s (after at least ``min_time`` s),
-    or ``max_time`` s pass. The servo keeps squeezing (up to its 20 N) afterwards. Returns
-    the final width (m): about the object's width when something is held, ~0 when not."""
-    data.ctrl[panda.gripper_actuator_id(model)] = 0.0
+    """Close the gripper: the width target moves towards 0 at :data:`CLOSING_SPEED` and the
+    physics steps until the fingers stall (the width changes slower than ``stall_speed`` (m/s)
+    for ``stall_time`` s, after at least ``min_time`` s) or ``max_time`` s pass; then the target
+    is 0, so the servo squeezes with its full force (the grip force) afterwards. Returns the
+    final width (m): about the object's width when something is held, ~0 when not."""
+    grip = panda.gripper_actuator_id(model)
     dof = panda.finger_dof_indices(model)
     dt = model.opt.timestep
     need = _steps(model, stall_time)
     quiet, t = 0, 0.0
+    target = panda.gripper_width(model, data)
     while t < max_time:
+        # The width target closes at the hand's speed: the servo tracks it without saturating
+        # until the fingers meet the object, where the growing error squeezes up to the limit.
+        target = max(0.0, target - CLOSING_SPEED * dt)
+        data.ctrl[grip] = target
         _step(model, data, observer)
         t += dt
         quiet = quiet + 1 if abs(float(data.qvel[dof].sum())) < stall_speed else 0
         if t >= min_time and quiet >= need:
             break
+    data.ctrl[grip] = 0.0  # then squeeze with the full force
     return panda.gripper_width(model, data)
 
 
