@@ -162,6 +162,60 @@ stages:
           x: epoch
           cache: false
 
+  train_complete:
+    cmd: >-
+      python -m stages.train_complete --params params.yaml --objects data/objects
+      --model data/models/complete.pt --reports reports/train --checkpoints data/checkpoints
+    deps:
+      - stages/__init__.py
+      - stages/train_complete.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/body_union.py
+      - dsq/config.py
+      - dsq/dispatch.py
+      - dsq/errors.py
+      - dsq/fields.py
+      - dsq/hardware.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/view_protocols.py
+      - dsq/workers.py
+      - dsq/workers_ray.py
+      - dsq/data/__init__.py
+      - dsq/data/schema.py
+      - dsq/completion/__init__.py
+      - dsq/completion/data.py
+      - dsq/completion/frame.py
+      - dsq/completion/meshes.py
+      - dsq/completion/net.py
+      - dsq/completion/training.py
+      - dsq/estimate/__init__.py
+      - dsq/estimate/table.py
+      - dsq/metrics
+      - dsq/nets
+      - dsq/objects
+      - dsq/render
+      - dsq/shape
+      - dsq/train
+      - data/objects
+    params:
+      - seed
+      - render
+      - train_complete
+    outs:
+      - data/models/complete.pt
+      - data/checkpoints/complete.pt:
+          persist: true
+          cache: false
+    metrics:
+      - reports/train/complete_metrics.json:
+          cache: false
+    plots:
+      - reports/train/complete_curves.csv:
+          x: epoch
+          cache: false
+
   evaluate:
     cmd: >-
       python -m stages.evaluate --params params.yaml --objects data/objects --views data/views
@@ -171,6 +225,7 @@ stages:
       - stages/evaluate.py
       - dsq/__init__.py
       - dsq/atomic.py
+      - dsq/body_union.py
       - dsq/config.py
       - dsq/dispatch.py
       - dsq/environment.py
@@ -181,9 +236,11 @@ stages:
       - dsq/params_schema.py
       - dsq/seeding.py
       - dsq/tables.py
+      - dsq/view_protocols.py
       - dsq/workers.py
       - dsq/workers_ray.py
       - dsq/cloud
+      - dsq/completion
       - dsq/data
       - dsq/estimate
       - dsq/eval
@@ -197,6 +254,7 @@ stages:
       - data/views
       - data/models/seg.pt
       - data/models/fit.pt
+      - data/models/complete.pt
     params:
       - seed
       - synth.classes

@@ -63,6 +63,29 @@ train_fit:
   val_iou_resolution: 24
   device: auto
 
+
+# The completion network (dsq/completion): views of pybullet_data's random_urdfs 100-999 (the
+# first `urdfs`; 000-099 are reserved for evaluation) and of synth's train-split objects, `views`
+# each (free pose and on the table, alternately); `points` per view, `queries` labelled queries
+# per view of which `batch_queries` per step; epochs of `steps_per_epoch` Adam steps; at most
+# `max_objects` of synth's train-split objects.
+train_complete:
+  urdfs: 900
+  max_objects: 100000  # all of them
+  views: 8
+  points: 512
+  queries: 2048
+  batch_size: 16
+  batch_queries: 512
+  epochs: 12
+  steps_per_epoch: 400
+  lr: 0.001
+  point_width: 128
+  code: 256
+  width: 128
+  blocks: 4
+  workers: 2
+
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
 # (spawned processes here) or ray (Ray tasks; pip install -e ".[cluster]"). address: a Ray
 # cluster's, "" for $RAY_ADDRESS, else a local Ray instance. Results are the same either way.

@@ -10,6 +10,8 @@ table plane, the true shape). The code behind each name lives below the registry
 * ``kind == "points"``: a baseline that works on the observed points alone — a naive
   completion scored by IoU (:mod:`dsq.eval.external`) or a grasp planner
   (:data:`dsq.trials.trial.POINT_PLANNERS`);
+* ``kind == "occupancy"``: a class-agnostic occupancy field rather than DSQs, scored by voxel
+  IoU on the same grid rule (:mod:`dsq.completion`, the out-of-distribution tables);
 * ``kind == "truth"``: what the truth gives: the true parts at the true pose (the trials'
   upper bound), the ceiling of a convex completion (:mod:`dsq.eval.ceiling`).
 
@@ -38,15 +40,15 @@ TABLE_TITLES: dict[str, str] = {
     "trials": "Table 4.3 — pick-and-place trials",
 }
 #: What a method may need besides the cloud.
-NEEDS: tuple[str, ...] = ("networks", "segmentation", "viewpoint", "table", "truth")
+NEEDS: tuple[str, ...] = ("networks", "segmentation", "viewpoint", "table", "truth", "completion")
 
 
 @dataclass(frozen=True)
 class Method:
     """One method: ``name`` (the key everywhere: params, predictions, trials, columns),
     ``label`` (figures and REPORT.md), ``summary`` (what it does with the cloud of one view),
-    ``tables`` (where it is reported, in :data:`TABLES`), ``kind`` (``estimate``, ``points``
-    or ``truth``), ``needs`` (in :data:`NEEDS`) and ``diagnostic`` (reported beside the
+    ``tables`` (where it is reported, in :data:`TABLES`), ``kind`` (``estimate``, ``points``,
+    ``occupancy`` or ``truth``), ``needs`` (in :data:`NEEDS`) and ``diagnostic`` (reported beside the
     headline comparison, not in it)."""
 
     name: str
@@ -58,7 +60,7 @@ class Method:
     diagnostic: bool = False
 
     def __post_init__(self) -> None:
-        if self.kind not in ("estimate", "points", "truth"):
+        if self.kind not in ("estimate", "points", "occupancy", "truth"):
             raise ValueError(f"method {self.name}: unknown kind {self.kind!r}")
         unknown = [t for t in self.tables if t not in TABLES] + [n for n in self.needs if n not in NEEDS]
         if unknown:
@@ -95,6 +97,10 @@ _ALL = (
            needs=("networks", "segmentation")),
     Method("gt", "ground truth", "the true parts at the settled pose (the upper bound)", ("trials",),
            kind="truth", needs=("truth",)),
+    Method("completion", "completion network",
+           "the class-agnostic completion network's occupancy around the view (dsq/completion), carved by the "
+           "view's free space and cut at the table where it is known", ("free_pose", "tabletop"), kind="occupancy",
+           needs=("completion", "viewpoint")),
     Method("ceiling", "ceiling (true hull, carved)",
            "the true mesh's convex hull carved by the view's free space (dsq/eval/ceiling.py): what a convex "
            "completion that knew the object's extent would reach", ("free_pose", "tabletop"), kind="truth",

@@ -129,6 +129,28 @@ TRAIN_FIT: list[Field] = [
     Field("train_fit.device", "str", choices=DEVICES),
 ]
 
+#: Stage ``train_complete`` (``dsq.completion.training.TrainCompleteSettings``).
+TRAIN_COMPLETE: list[Field] = [
+    SEED,
+    # The first this many of pybullet_data's random_urdfs 100-999 (000-099 are evaluation's).
+    Field("train_complete.urdfs", "int", 0, 900),
+    # At most this many of synth's train-split objects (in table order) join them.
+    Field("train_complete.max_objects", "int", 0, 1_000_000),
+    Field("train_complete.views", "int", 1, 64),
+    Field("train_complete.points", "int", 16, 20_000),
+    Field("train_complete.queries", "int", 2, 100_000),
+    Field("train_complete.batch_size", "int", 1, 4096),
+    Field("train_complete.batch_queries", "int", 1, 100_000),
+    Field("train_complete.epochs", "int", 1, 10_000),
+    Field("train_complete.steps_per_epoch", "int", 1, 1_000_000),
+    Field("train_complete.lr", "float", 1e-6, 1.0),
+    Field("train_complete.point_width", "int", 4, 4096),
+    Field("train_complete.code", "int", 4, 4096),
+    Field("train_complete.width", "int", 4, 4096),
+    Field("train_complete.blocks", "int", 1, 64),
+    Field("train_complete.workers", "int", 1, 64),
+]
+
 #: ``dsq.workers.run_in_workers``'s backends: spawned processes here, or Ray tasks.
 BACKENDS: tuple[str, ...] = ("local", "ray")
 
@@ -214,6 +236,7 @@ STAGES: dict[str, list[Field]] = {
     "shard": SHARD,
     "train_seg": TRAIN_SEG,
     "train_fit": TRAIN_FIT,
+    "train_complete": TRAIN_COMPLETE,
     "evaluate": EVALUATE,
     "grasp": GRASP,
     "report": REPORT,

@@ -63,6 +63,25 @@ train_fit:
   val_iou_resolution: 32
   device: auto
 
+
+# The completion network (dsq/completion): every training mesh, 16 views each.
+train_complete:
+  urdfs: 900
+  max_objects: 100000  # all of them
+  views: 16
+  points: 1024
+  queries: 4096
+  batch_size: 32
+  batch_queries: 1024
+  epochs: 40
+  steps_per_epoch: 1000
+  lr: 0.001
+  point_width: 256
+  code: 512
+  width: 256
+  blocks: 5
+  workers: 16
+
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
 # (spawned processes here) or ray (Ray tasks; pip install -e ".[cluster]"). address: a Ray
 # cluster's, "" for $RAY_ADDRESS, else a local Ray instance. Results are the same either way.

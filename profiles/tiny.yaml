@@ -63,6 +63,25 @@ train_fit:
   val_iou_resolution: 16
   device: auto
 
+
+# The completion network (dsq/completion), as small as runs end to end.
+train_complete:
+  urdfs: 6
+  max_objects: 4
+  views: 2
+  points: 128
+  queries: 256
+  batch_size: 4
+  batch_queries: 64
+  epochs: 2
+  steps_per_epoch: 4
+  lr: 0.001
+  point_width: 16
+  code: 16
+  width: 16
+  blocks: 1
+  workers: 1
+
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
 # (spawned processes here) or ray (Ray tasks; pip install -e ".[cluster]"). address: a Ray
 # cluster's, "" for $RAY_ADDRESS, else a local Ray instance. Results are the same either way.

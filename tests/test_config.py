@@ -162,7 +162,7 @@ def test_rng_for_is_keyed_and_stable() -> None:
 # --------------------------------------------------------------------- whole-file checks
 
 SHIPPED = ["params.yaml", "profiles/tiny.yaml", "profiles/small.yaml", "profiles/paper.yaml"]
-STAGE_NAMES = ["synth", "render", "shard", "train_seg", "train_fit", "evaluate", "report", "grasp"]
+STAGE_NAMES = ["synth", "render", "shard", "train_seg", "train_fit", "train_complete", "evaluate", "report", "grasp"]
 
 
 def tiny() -> dict:
@@ -194,6 +194,10 @@ def run_stage_entry(stage: str, params: dict, tmp: Path) -> None:
         from dsq.train.fitting import run_train_fit_stage
 
         run_train_fit_stage(params, tmp / "shards", tmp / "objects", tmp / "fit.pt", tmp / "reports", None, progress=False)
+    elif stage == "train_complete":
+        from dsq.completion.training import run_train_complete_stage
+
+        run_train_complete_stage(params, tmp / "objects", tmp / "complete.pt", tmp / "reports", None)
     elif stage == "evaluate":
         from dsq.eval.evaluation import run_evaluate_stage
 
@@ -235,6 +239,9 @@ def test_every_stage_module_uses_the_schema() -> None:
 
     modules = {"synth": SYNTH_FIELDS, "render": RENDER_FIELDS, "shard": SHARD_FIELDS, "train_seg": SEG_FIELDS,
                "train_fit": FIT_FIELDS, "evaluate": EVAL_FIELDS, "grasp": GRASP_FIELDS}
+    from dsq.completion.training import TrainCompleteSettings
+
+    assert TrainCompleteSettings.from_params(tiny()).urdfs == 6
     for stage, fields in modules.items():
         assert fields is params_schema.STAGES[stage], stage
     for fields in params_schema.STAGES.values():

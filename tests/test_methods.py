@@ -30,9 +30,11 @@ def test_tables_and_labels() -> None:
     assert table_methods("primitives") == ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis")
     assert table_methods("objects") == ("dsqnet", "icp", "dsqnet_vis")
     assert set(table_methods("trials")) == {"dsqnet_vis", "seg_optim", "gt", "hull", "obb", "raw"}
-    assert table_methods("free_pose") == ("dsqnet", "dsqnet_vis", "sdsfn", "ceiling", "hull", "box")
-    assert table_methods("tabletop") == ("dsqnet", "dsqnet_vis", "dsqnet_vis_no_table", "sdsfn", "ceiling", "hull",
-                                         "obb")
+    assert table_methods("free_pose") == ("dsqnet", "dsqnet_vis", "sdsfn", "completion", "ceiling", "hull", "box")
+    assert table_methods("tabletop") == ("dsqnet", "dsqnet_vis", "dsqnet_vis_no_table", "sdsfn", "completion",
+                                         "ceiling", "hull", "obb")
+    # the completion network is scored as an occupancy field, in the out-of-distribution tables only
+    assert METHODS["completion"].kind == "occupancy" and set(METHODS["completion"].tables) == set(OOD_TABLES)
     for table, name in HEADLINE.items():
         assert name in table_methods(table)
     labels = [m.label for m in METHODS.values()]

@@ -34,7 +34,7 @@ from dsq.estimate.methods import BATCHED, CloudEstimates, EstimateSettings, esti
 from dsq.estimate.optimisation import fitting_loss_cm2
 from dsq.eval.samples import EvalSample
 from dsq.methods import METHODS, OOD_TABLES, table_methods
-from dsq.metrics.iou import iou_dsqs_mesh
+from dsq.metrics.iou import iou_dsqs_mesh, voxel_iou
 from dsq.objects.primitives import FAMILIES
 from dsq.shape.primitive import DSQ, primitives_to_json
 from dsq.workers import Backend, run_in_workers
@@ -133,10 +133,23 @@ _STATE: dict[str, Any] = {}
 
 
 def _init_worker(models_dir: str, device: str, seed: int, threads: int) -> None:
+    from dsq.completion.completer import Completer
     from dsq.estimate.recognition import Recogniser
 
     torch.set_num_threads(threads)
     _STATE["recogniser"] = Recogniser.load(models_dir, device, seed)
+    _STATE["completer"] = Completer.load(Path(models_dir) / "complete.pt")
+
+
+def iou_completion_mesh(completion: Any, mesh: Any, resolution: int) -> float:
+    """Voxel IoU of a :class:`dsq.completion.ShapeCompletion` and a watertight ``mesh``, on the
+    :mod:`dsq.metrics.iou` grid over both bounds (the completion's: its occupied cells)."""
+    from dsq.metrics.iou import mesh_bounds, mesh_occupancy, voxel_grid
+
+    lo_c, hi_c = completion.bounds()
+    lo_m, hi_m = mesh_bounds(mesh)
+    centres, _, _ = voxel_grid(np.minimum(lo_c, lo_m), np.maximum(hi_c, hi_m), resolution)
+    return voxel_iou(completion.occupancy(centres), mesh_occupancy(mesh, centres))
 
 
 def _sample_job(job: tuple[EvalSample, EvaluateSettings, str]) -> list[Row]:
@@ -175,6 +188,10 @@ def _external_job(job: tuple[Any, EvaluateSettings]) -> list[Row]:
             iou = ceiling_iou(sample.mesh, sample.camera_pose, sample.intrinsics, sample.pixels, sample.depth, res,
                               sample.table)
             seconds = time.perf_counter() - start
+        elif METHODS[method].kind == "occupancy":  # the completion network: an occupancy field
+            completion = _STATE["completer"].complete(sample.points, sample.camera, sample.table, settings.seed)
+            seconds = time.perf_counter() - start
+            iou = iou_completion_mesh(completion, sample.mesh, res)
         elif METHODS[method].kind == "points":  # a naive completion: a mesh, scored as one
             shape = NAIVE_SHAPES[method](sample.points, sample.table)
             seconds = time.perf_counter() - start
@@ -250,7 +267,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     backend.check()  # backend ray without Ray: one line, before any work
     render = RenderSettings.from_params(params)
     claim_results_dir(out_dir)  # a user's folder is refused before any work
-    for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
+    for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting"), ("complete.pt", "completion")):
         load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
     started = time.perf_counter()
     # The tables are the synthesised classes' (training-only classes have no test split anyway).
@@ -275,6 +292,9 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     for table in OOD_TABLES:
         if table in head:
             head[table]["vs_best_naive"] = tables.naive_comparison(rows, table, settings.seed)
+            if "completion" in table_methods(table):
+                head[table]["completion_vs_best_naive"] = tables.naive_comparison(rows, table, settings.seed,
+                                                                                  method="completion")
     metrics = {
         **head,
         "external_samples": len(external),

@@ -33,10 +33,11 @@ from typing import Callable
 import numpy as np
 import trimesh
 
-from dsq.errors import DsqError
+from dsq import view_protocols
+from dsq.body_union import MeshVolumeError
+from dsq.body_union import body_union as union_of_bodies
 from dsq.estimate.table import TablePlane
-from dsq.objects.mesh_io import LabelledMesh
-from dsq.render.camera import Intrinsics, look_at
+from dsq.render.camera import Intrinsics
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
 
@@ -58,20 +59,13 @@ EVALUATION_URDFS: tuple[int, ...] = tuple(range(24))
 #: Every external mesh, in table order.
 EXTERNAL_MESHES: tuple[str, ...] = HOUSEHOLD_TOYS + tuple(f"random_urdfs/{i:03d}/{i:03d}.obj"
                                                           for i in EVALUATION_URDFS)
-#: The two protocols, each its own table (module docstring).
-PROTOCOLS: tuple[str, ...] = ("free_pose", "tabletop")
-#: Longest side (m) of a scaled external object: uniform in this range, seeded per sample.
-SIZE_RANGE = (0.08, 0.18)
-#: The grasp trials' fixed camera (:mod:`dsq.sim.scene`): eye and target (m, world frame,
-#: table top z = 0), and their placement area x, y (m) (:class:`dsq.trials.trial.TrialSettings`);
-#: a test checks both against the trials'.
-TABLETOP_CAMERA = (np.array([1.2, 0.0, 0.6]), np.array([0.5, 0.0, 0.0]))
-PLACEMENT = ((0.45, 0.6), (-0.12, 0.12))
-#: The table of the tabletop protocol: z = 0, normal up.
-TABLE = TablePlane(np.array([0.0, 0.0, 1.0]), 0.0)
+#: The two protocols, each its own table (module docstring; :mod:`dsq.view_protocols`).
+PROTOCOLS = view_protocols.PROTOCOLS
+SIZE_RANGE, TABLETOP_CAMERA, PLACEMENT, TABLE = (view_protocols.SIZE_RANGE, view_protocols.TABLETOP_CAMERA,
+                                                 view_protocols.PLACEMENT, view_protocols.TABLE)
 
 
-class ExternalMeshError(DsqError):
+class ExternalMeshError(MeshVolumeError):
     """An external mesh that is missing or not watertight; one line naming it."""
 
 
@@ -103,21 +97,12 @@ class ExternalSample:
 
 
 def body_union(mesh: trimesh.Trimesh, name: str = "mesh") -> trimesh.Trimesh:
-    """One watertight mesh for the union of the bodies (connected components) of ``mesh``
-    (manifold3d's boolean union). Raises :class:`ExternalMeshError` when a body is not a
-    watertight volume."""
-    bodies = mesh.split(only_watertight=False, repair=False)  # repair would quietly fill holes
-    if not all(b.is_volume for b in bodies):
-        raise ExternalMeshError(f"{name}: a body is not a watertight volume, cannot score IoU against it")
-    if len(bodies) == 1:
-        return mesh
-    import manifold3d
-
-    solids = [manifold3d.Manifold(manifold3d.Mesh(vert_properties=np.asarray(b.vertices, np.float64),
-                                                  tri_verts=np.asarray(b.faces, np.uint32))) for b in bodies]
-    union = manifold3d.Manifold.batch_boolean(solids, manifold3d.OpType.Add).to_mesh()
-    # process=False: merging near-coincident vertices of touching bodies would pinch edges.
-    return trimesh.Trimesh(np.asarray(union.vert_properties)[:, :3], np.asarray(union.tri_verts), process=False)
+    """One watertight mesh for the union of the bodies of ``mesh`` (:func:`dsq.body_union.body_union`);
+    :class:`ExternalMeshError` when a body is not a watertight volume."""
+    try:
+        return union_of_bodies(mesh, name)
+    except MeshVolumeError as exc:
+        raise ExternalMeshError(str(exc)) from None
 
 
 @lru_cache(maxsize=64)
@@ -137,62 +122,27 @@ def external_mesh(name: str) -> trimesh.Trimesh:
 
 @lru_cache(maxsize=64)
 def _stable_poses(name: str) -> tuple[np.ndarray, np.ndarray]:
-    """trimesh's stable resting poses (k, 4, 4) of mesh ``name`` on z = 0 and their
-    probabilities (k,), normalised."""
-    transforms, probabilities = trimesh.poses.compute_stable_poses(external_mesh(name))
-    return np.asarray(transforms), np.asarray(probabilities) / float(np.sum(probabilities))
+    return view_protocols.stable_poses(external_mesh(name))
 
 
-def _random_rotation(rng: np.random.Generator) -> np.ndarray:
-    q = rng.normal(size=4)
-    return trimesh.transformations.quaternion_matrix(q / np.linalg.norm(q))
-
-
-def _labelled(mesh: trimesh.Trimesh) -> LabelledMesh:
-    return LabelledMesh(np.asarray(mesh.vertices), np.asarray(mesh.faces), np.zeros(len(mesh.faces), np.int64))
+def _sample(name: str, index: int, protocol: str, view: view_protocols.PosedView) -> ExternalSample:
+    return ExternalSample(f"{protocol}/{name}/s{index:02d}", name, protocol, view.view, view.pose, view.mesh,
+                          view.points, view.camera_pose[:3, 3].copy(), view.camera_pose, view.intrinsics,
+                          view.pixels, view.depth, view.table)
 
 
 def _free_pose_sample(name: str, index: int, seed: int, settings: RenderSettings) -> ExternalSample:
-    from dsq.render.views import render_mesh
-
-    base = external_mesh(name)
-    rng = rng_for(seed, "external", name, index)
-    pose = _random_rotation(rng)
-    pose[:3, :3] *= rng.uniform(*SIZE_RANGE) / float(base.extents.max())
-    pose[:3, 3] = -pose[:3, :3] @ base.bounding_box.centroid
-    mesh = base.copy().apply_transform(pose)
-    views, _ = render_mesh(_labelled(mesh), f"external-{name}-{index}", settings)
-    view = views[int(rng.integers(len(views)))]
-    return ExternalSample(f"free_pose/{name}/s{index:02d}", name, "free_pose", view.view, pose, mesh,
-                          view.points.astype(np.float64), view.camera_pose[:3, 3].copy(), view.camera_pose, settings.intrinsics,
-                          view.pixels, view.depth)
+    view = view_protocols.free_pose_view(external_mesh(name), rng_for(seed, "external", name, index), settings,
+                                         f"external-{name}-{index}")
+    if view is None:
+        raise ExternalMeshError(f"{name}: no view of free-pose sample {index} kept enough points")
+    return _sample(name, index, "free_pose", view)
 
 
 def _tabletop_sample(name: str, index: int, seed: int, settings: RenderSettings) -> ExternalSample:
-    from dsq.render.noise import noisy_depth
-    from dsq.render.raycast import box_corners, build_scene, cast_views, face_normals, unproject
-
-    base = external_mesh(name)
-    rng = rng_for(seed, "tabletop", name, index)
-    transforms, probabilities = _stable_poses(name)
-    rest = transforms[int(rng.choice(len(transforms), p=probabilities))]
-    scale = rng.uniform(*SIZE_RANGE) / float(base.extents.max())
-    yaw = trimesh.transformations.rotation_matrix(rng.uniform(-np.pi, np.pi), [0.0, 0.0, 1.0])
-    pose = yaw @ np.diag([scale, scale, scale, 1.0]) @ rest  # resting on z = 0, scaled about it
-    mesh = base.copy().apply_transform(pose)
-    shift = np.eye(4)  # the bounding box's centre to a random place of the placement area
-    shift[:2, 3] = [rng.uniform(*PLACEMENT[0]), rng.uniform(*PLACEMENT[1])] - mesh.bounds.mean(axis=0)[:2]
-    pose = shift @ pose
-    mesh.apply_transform(shift)
-    labelled = _labelled(mesh)
-    camera_pose = look_at(*TABLETOP_CAMERA)
-    intr = settings.intrinsics
-    hits = cast_views(build_scene(labelled, nthreads=1), camera_pose[None], intr,
-                      box_corners(*mesh.bounds), face_normals(labelled))[0]
-    depth = noisy_depth(hits.depth, settings.noise_scale, rng)
-    points = unproject(hits.pixels, depth, camera_pose, intr)
-    return ExternalSample(f"tabletop/{name}/s{index:02d}", name, "tabletop", 0, pose, mesh, points,
-                          camera_pose[:3, 3].copy(), camera_pose, intr, hits.pixels, depth, TABLE)
+    view = view_protocols.tabletop_view(external_mesh(name), _stable_poses(name), rng_for(seed, "tabletop", name, index),
+                                        settings)
+    return _sample(name, index, "tabletop", view)
 
 
 def external_samples(seed: int, views_per_mesh: int, settings: RenderSettings,

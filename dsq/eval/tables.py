@@ -118,13 +118,13 @@ def headline(summaries: dict[str, list[dict[str, Any]]]) -> dict[str, Any]:
 
 
 def naive_comparison(rows: Sequence[dict[str, Any]], table: str, seed: int,
-                     resamples: int = BOOTSTRAP_RESAMPLES) -> dict[str, Any]:
-    """The headline method of ``table`` against its best naive completion (the ``points``
+                     resamples: int = BOOTSTRAP_RESAMPLES, method: str | None = None) -> dict[str, Any]:
+    """``method`` (the headline method of ``table`` unless told) against its best naive completion (the ``points``
     method with the highest mean IoU), paired by sample: mean IoUs, the difference of means,
     its bootstrap 95 % interval over meshes (``resamples`` resamples of the per-mesh mean
     differences, from ``rng_for(seed, "bootstrap", table)``), and the fraction of the ceiling
     reached (mean IoU over the ceiling's mean). Empty for a table without rows."""
-    ours = HEADLINE[table]
+    ours = HEADLINE[table] if method is None else method
     mine = [r for r in rows if r["table"] == table]
     if not mine:
         return {}

@@ -24,6 +24,8 @@ LEVERS: tuple[tuple[str, dict[str, tuple[str, str]]], ...] = (
       "primitives": ("sdsfn", "sdsfn_vis"), "objects": ("dsqnet", "dsqnet_vis")}),
     ("the table as evidence (DSQNet + visibility, table withheld → used)",
      {"tabletop": ("dsqnet_vis_no_table", "dsqnet_vis")}),
+    ("a class-agnostic completion network (visible points' hull → completion)",
+     {"free_pose": ("hull", "completion"), "tabletop": ("hull", "completion")}),
 )
 _ABLATION_COLUMNS = ("free_pose", "tabletop", "primitives", "objects")
 
@@ -91,8 +93,9 @@ training."""]
         rows = summaries.get(table) or []
         if not rows:
             continue
-        parts.append(f"### {TABLE_TITLES[table]}\n\n{_ood_table(rows, table)}\n\n"
-                     f"{_comparison_sentence(table, ev.get(table, {}).get('vs_best_naive', {}))}")
+        sentences = [_comparison_sentence(table, ev.get(table, {}).get(key, {}))
+                     for key in ("vs_best_naive", "completion_vs_best_naive")]
+        parts.append(f"### {TABLE_TITLES[table]}\n\n{_ood_table(rows, table)}\n\n" + " ".join(s for s in sentences if s))
     parts.append(f"""### Ablation: what each lever is worth
 
 Mean IoU on the same samples without → with each lever (Table 4.1 and 4.2 are the

@@ -1,0 +1,60 @@
+"""The class-agnostic completion network: occupancy of space around a partial cloud.
+
+An occupancy network (Mescheder et al., CVPR 2019) reduced to what two CPU cores can train:
+a PointNet encoder (per-point MLP, max-pooled, the pooled feature concatenated back and
+pooled again) turns the visible points of the view frame (:mod:`dsq.completion.frame`) and
+the table's code into one shape code; a residual MLP decoder, the shape code added to every
+block, maps a query point of the same frame to the logit of "inside the object". Nothing in
+it depends on a class: it is trained on meshes of every kind (:mod:`dsq.completion.data`).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import torch
+from torch import nn
+
+__all__ = ["CompletionNet", "build_completion_net"]
+
+
+class CompletionNet(nn.Module):
+    """Encoder widths ``point_width`` (per point) and ``code`` (the shape code); decoder of
+    ``blocks`` residual blocks of ``width``."""
+
+    def __init__(self, point_width: int = 128, code: int = 256, width: int = 128, blocks: int = 4) -> None:
+        super().__init__()
+        self.points = nn.Sequential(nn.Linear(3, point_width // 2), nn.ReLU(), nn.Linear(point_width // 2, point_width),
+                                    nn.ReLU())
+        self.pooled = nn.Sequential(nn.Linear(2 * point_width, code), nn.ReLU(), nn.Linear(code, code))
+        self.table = nn.Linear(5, code)
+        self.query = nn.Linear(3, width)
+        self.inject = nn.ModuleList([nn.Linear(code, width) for _ in range(blocks)])
+        self.blocks = nn.ModuleList([nn.Sequential(nn.ReLU(), nn.Linear(width, width), nn.ReLU(), nn.Linear(width, width))
+                                     for _ in range(blocks)])
+        self.out = nn.Linear(width, 1)
+
+    def encode(self, points: torch.Tensor, table_code: torch.Tensor) -> torch.Tensor:
+        """Shape codes (B, code) of clouds ``points`` (B, n, 3) with table codes (B, 5)."""
+        per_point = self.points(points)
+        pooled = per_point.max(dim=1, keepdim=True).values.expand_as(per_point)
+        code = self.pooled(torch.cat([per_point, pooled], dim=-1)).max(dim=1).values
+        return code + self.table(table_code)
+
+    def decode(self, code: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        """Occupancy logits (B, m) of ``queries`` (B, m, 3) given shape codes (B, code)."""
+        h = self.query(queries)
+        for inject, block in zip(self.inject, self.blocks):
+            h = h + inject(code)[:, None]
+            h = h + block(h)
+        return self.out(torch.relu(h))[..., 0]
+
+    def forward(self, points: torch.Tensor, table_code: torch.Tensor, queries: torch.Tensor) -> torch.Tensor:
+        """Occupancy logits (B, m): clouds (B, n, 3), table codes (B, 5), queries (B, m, 3)."""
+        return self.decode(self.encode(points, table_code), queries)
+
+
+def build_completion_net(config: dict[str, Any]) -> CompletionNet:
+    """The network a model file's ``config`` describes (keys ``point_width``, ``code``,
+    ``width``, ``blocks``)."""
+    return CompletionNet(int(config["point_width"]), int(config["code"]), int(config["width"]), int(config["blocks"]))
