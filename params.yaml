@@ -73,7 +73,7 @@ train_complete:
   urdfs: 900
   max_objects: 100000  # all of them
   views: 8
-  points: 512
+  points: 256
   queries: 2048
   batch_size: 16
   batch_queries: 512

@@ -94,3 +94,19 @@ def test_occupancy_is_carved_and_cut_at_the_table(tmp_path: Path) -> None:
     np.testing.assert_array_equal(completion.occupancy(queries), [True, False, False, False, False])
     lo, hi = completion.bounds()
     assert lo[0] >= 0.49 and hi[2] <= 0.2 and lo[2] >= -0.01
+
+
+def test_shadows_lie_on_the_table_and_are_flagged() -> None:
+    from dsq.completion.net import with_shadows
+
+    points = torch.randn(2, 7, 3)
+    normal = torch.tensor([0.0, -0.6, 0.8])
+    table = torch.stack([torch.cat([normal, torch.tensor([0.3, 1.0])]), torch.zeros(5)])
+    x = with_shadows(points, table)
+    assert x.shape == (2, 14, 4)
+    torch.testing.assert_close(x[0, :7, :3], points[0])
+    torch.testing.assert_close(x[0, 7:, :3] @ normal + 0.3, torch.zeros(7), atol=1e-6, rtol=0)  # on the plane
+    torch.testing.assert_close((x[0, 7:, :3] - points[0]) @ torch.tensor([1.0, 0.0, 0.0]), torch.zeros(7))  # straight down
+    assert x[0, :7, 3].eq(0).all() and x[0, 7:, 3].eq(1).all()
+    torch.testing.assert_close(x[1, 7:, :3], points[1])  # no table: the points again, flagged 0
+    assert x[1, :, 3].eq(0).all()

@@ -2,8 +2,9 @@
 
 An occupancy network (Mescheder et al., CVPR 2019) reduced to what two CPU cores can train:
 a PointNet encoder (per-point MLP, max-pooled, the pooled feature concatenated back and
-pooled again) turns the visible points of the view frame (:mod:`dsq.completion.frame`) and
-the table's code into one shape code; a residual MLP decoder, the shape code added to every
+pooled again) turns the visible points of the view frame (:mod:`dsq.completion.frame`), their
+shadows on the table where it is known (:func:`with_shadows`), and the table's code into one
+shape code; a residual MLP decoder, the shape code added to every
 block, maps a query point of the same frame to the logit of "inside the object". Nothing in
 it depends on a class: it is trained on meshes of every kind (:mod:`dsq.completion.data`).
 """
@@ -15,7 +16,21 @@ from typing import Any
 import torch
 from torch import nn
 
-__all__ = ["CompletionNet", "build_completion_net"]
+__all__ = ["CompletionNet", "build_completion_net", "with_shadows"]
+
+
+def with_shadows(points: torch.Tensor, table_code: torch.Tensor) -> torch.Tensor:
+    """The encoder's input (B, 2n, 4) of clouds ``points`` (B, n, 3) with table codes (B, 5):
+    the points flagged 0, then their orthogonal projections onto the table flagged 1 (the
+    footprint a resting object stands on: the evidence the hull extruded to the table uses);
+    without a table (code flag 0) the second half repeats the points, flagged 0, and adds
+    nothing to the max-pooled code."""
+    normal, offset, known = table_code[:, None, :3], table_code[:, None, 3:4], table_code[:, 4] > 0.5
+    height = (points * normal).sum(-1, keepdim=True) + offset
+    shadows = torch.where(known[:, None, None], points - height * normal, points)
+    flags = torch.cat([torch.zeros_like(points[..., :1]), known[:, None, None].to(points.dtype).expand_as(points[..., :1])],
+                      dim=1)
+    return torch.cat([torch.cat([points, shadows], dim=1), flags], dim=-1)
 
 
 class CompletionNet(nn.Module):
@@ -24,7 +39,7 @@ class CompletionNet(nn.Module):
 
     def __init__(self, point_width: int = 128, code: int = 256, width: int = 128, blocks: int = 4) -> None:
         super().__init__()
-        self.points = nn.Sequential(nn.Linear(3, point_width // 2), nn.ReLU(), nn.Linear(point_width // 2, point_width),
+        self.points = nn.Sequential(nn.Linear(4, point_width // 2), nn.ReLU(), nn.Linear(point_width // 2, point_width),
                                     nn.ReLU())
         self.pooled = nn.Sequential(nn.Linear(2 * point_width, code), nn.ReLU(), nn.Linear(code, code))
         self.table = nn.Linear(5, code)
@@ -36,7 +51,7 @@ class CompletionNet(nn.Module):
 
     def encode(self, points: torch.Tensor, table_code: torch.Tensor) -> torch.Tensor:
         """Shape codes (B, code) of clouds ``points`` (B, n, 3) with table codes (B, 5)."""
-        per_point = self.points(points)
+        per_point = self.points(with_shadows(points, table_code))
         pooled = per_point.max(dim=1, keepdim=True).values.expand_as(per_point)
         code = self.pooled(torch.cat([per_point, pooled], dim=-1)).max(dim=1).values
         return code + self.table(table_code)
