@@ -360,6 +360,7 @@ stages:
       - data/views
       - reports/train/seg_metrics.json
       - reports/train/fit_metrics.json
+      - reports/train/complete_metrics.json
       - reports/eval/metrics.json
       - reports/eval/predictions.parquet
       - reports/eval/primitives.csv

@@ -123,6 +123,7 @@ class Dsq:
         self.recogniser = recogniser
         self.models = models
         self.models_reason = models_reason
+        self._completer: Any = None
 
     @property
     def seed(self) -> int:
@@ -170,6 +171,25 @@ class Dsq:
         checked = _noted(check_for_grasp(check_points(points), _viewpoint(viewpoint), plane, normal,
                                          remove_outliers=remove_outliers))
         return plan(checked, estimate(self.recogniser, checked), count, self.seed)
+
+    def complete(self, points: np.ndarray, viewpoint: np.ndarray | tuple[float, float, float] = ORIGIN,
+                 table: TablePlane | np.ndarray | None = None, *, remove_outliers: bool = True) -> Any:
+        """The class-agnostic completion of the object seen as ``points`` (n, 3) from
+        ``viewpoint`` (3,), resting on ``table`` where it is known (as in :meth:`recognise`): a
+        :class:`dsq.completion.completer.ShapeCompletion`, whose ``occupancy(queries)`` ((m, 3)
+        → (m,) bool) says which points the object fills. The network (``complete.pt`` of the
+        models folder) is loaded on the first call; a folder without one is one
+        :class:`~dsq.nets.model_file.ModelError` line."""
+        from dsq.completion.completer import Completer
+
+        plane = _table(table)
+        sensor = _viewpoint(viewpoint)
+        if sensor is None:
+            raise InputError("the completion needs the viewpoint the cloud was seen from")
+        checked = _noted(check_for_recognise(check_points(points), sensor, plane, remove_outliers=remove_outliers))
+        if self._completer is None:
+            self._completer = Completer.load(self.models / "complete.pt")
+        return self._completer.complete(checked.points, checked.viewpoint, checked.table, self.seed)
 
     def scene(self, depth: np.ndarray, intrinsics: Intrinsics, camera_pose: np.ndarray | None = None,
               max_grasps: int = 20) -> SceneResult:

@@ -79,6 +79,10 @@ _ALL = (
     Method("dsqnet_vis_no_table", "DSQNet + visibility, table unused",
            "DSQNet + visibility with the table plane withheld (the table's share of the tabletop figure)",
            ("tabletop",), needs=("networks", "segmentation", "viewpoint"), diagnostic=True),
+    Method("dsqnet_comp", "DSQNet + visibility + completion",
+           "DSQNet + visibility with the completion network's filled and empty samples as one more term of the "
+           "refinement (dsq/estimate/visibility.py)", ("objects", "free_pose", "tabletop"),
+           needs=("networks", "segmentation", "viewpoint", "completion")),
     Method("sdsfn", "SDSFN", "the whole cloud as one primitive → SDSFN (no segmentation)",
            ("primitives", "free_pose", "tabletop"), needs=("networks",)),
     Method("optim", "optimisation", "the whole cloud → gradient-descent fit of one DSQ to the visible points",

@@ -215,3 +215,25 @@ def test_scene_runs_the_scene_pipeline_with_the_loaded_networks(model: Dsq) -> N
     assert primitives_to_json(direct.objects[0].dsqs) == primitives_to_json(result.objects[0].dsqs)
     with pytest.raises(InputError):
         model.scene(frame.depth, frame.intrinsics, max_grasps=0)
+
+
+def test_complete_fills_the_box_behind_its_faces(cloud, model: Dsq, tmp_path: Path) -> None:
+    """The shipped completion network on the box on the table: its occupancy holds more of the
+    box than the visible faces alone and nothing below the table; a folder without
+    ``complete.pt`` is one line."""
+    _, points = cloud
+    shape = model.complete(points, table=_table())
+    box = trimesh.creation.box((0.06, 0.04, 0.10)).apply_translation((0.0, 0.0, 0.05) - EYE)
+    grid = np.stack(np.meshgrid(*[np.linspace(lo, hi, 24) for lo, hi in zip(box.bounds[0], box.bounds[1])],
+                                indexing="ij"), axis=-1).reshape(-1, 3)
+    filled = shape.occupancy(grid).mean()
+    assert filled > 0.3, filled  # the visible faces alone fill none of the box's volume
+    below = grid.copy()
+    below[:, 2] = -EYE[2] - 0.01
+    assert not shape.occupancy(below).any()
+    folder = tmp_path / "m"
+    folder.mkdir()
+    for name in ("seg.pt", "fit.pt"):
+        (folder / name).write_bytes((SHIPPED_MODELS / name).read_bytes())
+    with pytest.raises(DsqError, match="complete.pt: model file not found"):
+        load(folder, "cpu").complete(points)

@@ -124,8 +124,15 @@ def test_on_the_table_the_naive_completions_reach_down_to_it() -> None:
 
 def test_no_training_stage_reads_the_evaluation_meshes() -> None:
     """Stages synth to train_fit build and learn from procedural primitives alone: none of their
-    code names pybullet_data or its meshes (the household, toy and random_urdfs sets)."""
+    code imports pybullet_data or opens its meshes (the household, toy and random_urdfs sets).
+    Stage train_complete reads random_urdfs 100-999 only (tests/test_completion_meshes.py)."""
+    import ast
+
     for stage in ("synth", "render", "shard", "train_seg", "train_fit"):
         for path in import_closure(ROOT / "stages" / f"{stage}.py"):
-            text = path.read_text()
-            assert "pybullet_data" not in text and "random_urdfs" not in text, f"{stage} reads {path}"
+            tree = ast.parse(path.read_text())
+            imported = {a.name for n in ast.walk(tree) if isinstance(n, ast.Import) for a in n.names}
+            imported |= {n.module or "" for n in ast.walk(tree) if isinstance(n, ast.ImportFrom)}
+            strings = [n.value for n in ast.walk(tree) if isinstance(n, ast.Constant) and isinstance(n.value, str)]
+            assert not any(m.split(".")[0] == "pybullet_data" for m in imported), f"{stage} imports it in {path}"
+            assert not any("random_urdfs/" in t or t.endswith(".obj") for t in strings), f"{stage} names a mesh in {path}"

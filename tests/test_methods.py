@@ -28,11 +28,12 @@ def test_every_method_has_its_code_and_nothing_else_does() -> None:
 
 def test_tables_and_labels() -> None:
     assert table_methods("primitives") == ("sdsfn", "optim", "sdsfn_refined", "sdsfn_vis", "optim_vis")
-    assert table_methods("objects") == ("dsqnet", "icp", "dsqnet_vis")
+    assert table_methods("objects") == ("dsqnet", "icp", "dsqnet_vis", "dsqnet_comp")
     assert set(table_methods("trials")) == {"dsqnet_vis", "seg_optim", "gt", "hull", "obb", "raw"}
-    assert table_methods("free_pose") == ("dsqnet", "dsqnet_vis", "sdsfn", "completion", "ceiling", "hull", "box")
-    assert table_methods("tabletop") == ("dsqnet", "dsqnet_vis", "dsqnet_vis_no_table", "sdsfn", "completion",
-                                         "ceiling", "hull", "obb")
+    assert table_methods("free_pose") == ("dsqnet", "dsqnet_vis", "dsqnet_comp", "sdsfn", "completion", "ceiling",
+                                          "hull", "box")
+    assert table_methods("tabletop") == ("dsqnet", "dsqnet_vis", "dsqnet_vis_no_table", "dsqnet_comp", "sdsfn",
+                                         "completion", "ceiling", "hull", "obb")
     # the completion network is scored as an occupancy field, in the out-of-distribution tables only
     assert METHODS["completion"].kind == "occupancy" and set(METHODS["completion"].tables) == set(OOD_TABLES)
     for table, name in HEADLINE.items():

@@ -63,6 +63,9 @@ def test_training_outputs(tiny_repo: Path) -> None:
         lines = (tiny_repo / "reports/train" / name).read_text().splitlines()
         assert lines[0].startswith("epoch,train_loss") and len(lines) >= 2
     assert (tiny_repo / "data/models/seg.pt").is_file() and (tiny_repo / "data/models/fit.pt").is_file()
+    complete = json.loads((tiny_repo / "reports/train/complete_metrics.json").read_text())
+    assert 0.0 <= complete["val_iou"] <= 1.0 and complete["meshes"]["train"] >= 1 and complete["meshes"]["val"] >= 1
+    assert (tiny_repo / "data/models/complete.pt").is_file()
 
 
 def test_evaluation_artifacts(tiny_repo: Path) -> None:
@@ -129,11 +132,14 @@ def _check_external_rows(rows: list[dict], params: dict, tiny_repo: Path) -> Non
         assert comparison["meshes"] == meshes and low <= comparison["difference_per_mesh"] <= high
         ceiling = [x["iou"] for x in mine if x["method"] == "ceiling"]
         assert all(0.0 < c <= 1.0 for c in ceiling)
+        completion = [x for x in mine if x["method"] == "completion"]
+        assert len(completion) == len(samples) and all(0.0 <= x["iou"] <= 1.0 for x in completion)
+        assert ev[protocol]["completion_vs_best_naive"]["method"] == "completion"
 
 
 def test_report_matches_the_artifacts(tiny_repo: Path) -> None:
     metrics = json.loads((tiny_repo / "reports/metrics.json").read_text())
-    assert {"train_seg", "train_fit", "evaluate"} <= set(metrics)
+    assert {"train_seg", "train_fit", "train_complete", "evaluate"} <= set(metrics)
     ev = json.loads((tiny_repo / "reports/eval/metrics.json").read_text())
     assert metrics["evaluate"] == ev
     report = (tiny_repo / "reports/REPORT.md").read_text()

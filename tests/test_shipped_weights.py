@@ -31,11 +31,13 @@ def _box_view() -> tuple[np.ndarray, np.ndarray]:
 
 
 def test_the_shipped_weights_are_current_small_and_carded() -> None:
-    sizes = [(SHIPPED_MODELS / n).stat().st_size for n in ("seg.pt", "fit.pt")]
+    sizes = [(SHIPPED_MODELS / n).stat().st_size for n in ("seg.pt", "fit.pt", "complete.pt")]
     assert sum(sizes) <= 20 * 1024 * 1024
     assert load_payload(SHIPPED_MODELS / "fit.pt", "fitting")["format"] == FORMAT_VERSION
+    assert load_payload(SHIPPED_MODELS / "complete.pt", "completion")["format"] == FORMAT_VERSION
     card = (SHIPPED_MODELS / "MODEL_CARD.md").read_text()
     assert "Test metrics" in card and "commit" in card
+    assert "## Completion network" in card and "Out-of-distribution tables" in card
 
 
 def test_the_shipped_weights_recognise_a_rendered_box() -> None:

@@ -133,3 +133,28 @@ def test_a_pcd_viewpoint_is_read(tmp_path: Path) -> None:
     assert np.allclose(pcd_viewpoint(tmp_path / "c.pcd"), [0.1, 0.2, 0.3])
     (tmp_path / "d.pcd").write_text(header.replace("VIEWPOINT 0.1 0.2 0.3 1 0 0 0\n", ""))
     assert pcd_viewpoint(tmp_path / "d.pcd") is None
+
+
+def test_the_completion_term_in_closed_form() -> None:
+    """Filled samples inside the union and empty ones outside cost nothing; a filled sample at
+    radius 0.08 of a 5 cm sphere costs the pseudo-Huber of its distance 0.03 over L."""
+    from dataclasses import replace
+
+    from dsq.estimate.visibility import _pseudo_huber
+
+    rng = np.random.default_rng(0)
+    shell = rng.normal(size=(300, 3))
+    shell = 0.05 * shell / np.linalg.norm(shell, axis=1, keepdims=True)
+    evidence = view_evidence(shell[shell[:, 2] < 0], np.array([0.0, 0.0, -0.5]))
+    params = torch.tensor([[[0.05, 0.05, 0.05, 1.0, 1.0, 0.0, 0.0, 0.0]]])
+    pose = torch.eye(4)[None, None]
+    inner, outer = torch.tensor([[0.0, 0.03, 0.0]]), torch.tensor([[0.08, 0.0, 0.0]])
+    assert visibility_terms(params, pose, evidence)["completion"].item() == 0.0  # no completion: no term
+    agree = replace(evidence, completion=(inner, outer))
+    assert visibility_terms(params, pose, agree)["completion"].item() == pytest.approx(0.0, abs=1e-9)
+    wrong = replace(evidence, completion=(outer, torch.zeros(0, 3)))
+    expected = _pseudo_huber(torch.tensor(0.03 / evidence.scale)).item()
+    assert visibility_terms(params, pose, wrong)["completion"].item() == pytest.approx(expected, rel=1e-4)
+    empty_inside = replace(evidence, completion=(torch.zeros(0, 3), inner))  # 2 cm inside: relu(-d) = 0.02
+    expected = _pseudo_huber(torch.tensor(0.02 / evidence.scale)).item()
+    assert visibility_terms(params, pose, empty_inside)["completion"].item() == pytest.approx(expected, rel=1e-4)

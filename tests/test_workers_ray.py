@@ -120,7 +120,7 @@ def test_ray_gives_the_local_backends_evaluation_rows(local_ray) -> None:
         rows[name] = [(r.sample_id, r.method, r.iou, r.primitives, repr(r.fit_loss_cm2))
                       for r in run_methods([], EvaluateSettings.from_params(run), Backend.from_params(run),
                                            ROOT / "dsq" / "weights", ROOT, "cpu", False, external)]
-    assert len(rows["local"]) == 12 and rows["ray"] == rows["local"]
+    assert len(rows["local"]) == 16 and rows["ray"] == rows["local"]
 
 
 def _always_dies(job: tuple[int, str]) -> int:

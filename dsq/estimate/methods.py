@@ -30,7 +30,7 @@ from dsq.estimate.hypotheses import refine_with_hypotheses
 from dsq.estimate.icp import icp_fit
 from dsq.estimate.optimisation import fit_by_optimisation, refine
 from dsq.estimate.table import TablePlane
-from dsq.estimate.visibility import ViewEvidence, fit_with_visibility, view_evidence
+from dsq.estimate.visibility import ViewEvidence, fit_with_visibility, view_evidence, with_completion
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
 
@@ -105,15 +105,18 @@ class CloudEstimates:
     on demand (:meth:`estimate`).
 
     ``recogniser``: a :class:`dsq.estimate.recognition.Recogniser` (None for methods that
-    need no network); ``stream`` and ``key`` name the random draws (module docstring)."""
+    need no network); ``completer``: a :class:`dsq.completion.completer.Completer` (None for
+    methods that need no completion); ``stream`` and ``key`` name the random draws (module
+    docstring)."""
 
     def __init__(self, points: np.ndarray, viewpoint: np.ndarray | None, settings: EstimateSettings,
                  recogniser: Any = None, stream: str = "estimate", key: Sequence[int | str] = (),
-                 table: TablePlane | None = None) -> None:
+                 table: TablePlane | None = None, completer: Any = None) -> None:
         self.points = np.asarray(points, dtype=np.float64)
         self.viewpoint = None if viewpoint is None else np.asarray(viewpoint, dtype=np.float64)
         self.table = table
         self.settings, self.recogniser, self.stream, self.key = settings, recogniser, stream, tuple(key)
+        self.completer = completer
         self._values: dict[str, Any] = {}
         self._own: dict[str, float] = {}
         self._uses: dict[str, set[str]] = {}
@@ -176,6 +179,14 @@ class CloudEstimates:
         name = "evidence" if plane is self.table else "evidence_no_table"
         return self.step(name, lambda: view_evidence(self.points, self.viewpoint, seed=self.settings.seed, table=plane))
 
+    def completion(self) -> Any:
+        """The completion network's occupancy field of the cloud (step ``completion``), seen from
+        the viewpoint and resting on the table where it is known."""
+        if self.viewpoint is None or self.completer is None:
+            raise ValueError("this method needs the viewpoint and the completion network")
+        return self.step("completion", lambda: self.completer.complete(self.points, self.viewpoint, self.table,
+                                                                       self.settings.seed))
+
     def estimate(self, method: str) -> list[DSQ]:
         """The DSQs of ``method`` (an ``estimate`` method of the registry)."""
         if method not in ESTIMATORS:
@@ -230,6 +241,15 @@ def _dsqnet_vis_no_table(c: CloudEstimates) -> list[DSQ]:
     return c.recogniser.refine(c.points, labels, parts, c.viewpoint, vis.steps, vis.lr, evidence=evidence)
 
 
+def _dsqnet_comp(c: CloudEstimates) -> list[DSQ]:
+    """``dsqnet_vis`` with the completion term: the completion network's filled and empty
+    samples join the view's evidence (:func:`dsq.estimate.visibility.with_completion`)."""
+    labels, parts, vis = c.labels(), c.estimate("dsqnet"), c.settings.visibility
+    evidence = c.step("evidence_completion",
+                      lambda: with_completion(c.evidence(), c.completion(), seed=c.settings.seed))
+    return c.recogniser.refine(c.points, labels, parts, c.viewpoint, vis.steps, vis.lr, evidence=evidence)
+
+
 def _icp(c: CloudEstimates) -> list[DSQ]:
     labels, s = c.labels(), c.settings.icp
     view = None if c.viewpoint is None else c.points.mean(axis=0) - c.viewpoint
@@ -253,6 +273,7 @@ ESTIMATORS: dict[str, Callable[[CloudEstimates], list[DSQ]]] = {
     "icp": _icp,
     "dsqnet_vis": _dsqnet_vis,
     "dsqnet_vis_no_table": _dsqnet_vis_no_table,
+    "dsqnet_comp": _dsqnet_comp,
     "sdsfn": _sdsfn,
     "optim": _optim,
     "sdsfn_refined": _sdsfn_refined,

@@ -18,6 +18,10 @@ scale-free (distances divided by the cloud's RMS radius L):
 - **table** (only with a support plane, :class:`dsq.estimate.table.TablePlane`): the object lies
   above the plane and rests on it. Mean pseudo-Huber of how far the parts' surface points fall
   below the plane, plus pseudo-Huber of the height of the union's lowest surface point;
+- **completion** (only with a shape completion, :mod:`dsq.completion`): samples the
+  completion says the object fills must be inside the union, and samples around it that it
+  says are empty must be outside: mean pseudo-Huber of relu(d) over the first and of
+  relu(−d) over the second, d the union's signed radial distance over L;
 - **prior**: squared distance, in the network's normalised output space, to the start.
 
 :func:`refine_union` descends on all of them with Adam, all parts of a union at once
@@ -30,7 +34,7 @@ seeded with 0, and the descent has no randomness.
 from __future__ import annotations
 
 from dataclasses import dataclass, field
-from typing import Sequence
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -56,6 +60,7 @@ __all__ = [
     "visibility_terms",
     "table_term",
     "canonical_plane",
+    "with_completion",
     "REFINE_STEPS",
     "REFINE_LR",
     "refine_runs",
@@ -90,6 +95,7 @@ class VisibilityWeights:
     silhouette: float = 1.0
     prior: float = 0.3
     table: float = 1.0
+    completion: float = 1.0
 
 
 @dataclass
@@ -102,7 +108,9 @@ class ViewEvidence:
     ``tolerance`` how far from them (same units) a projection may fall; ``frame`` (4, 4)
     canonical-from-input transform; ``scale`` the RMS radius L (m) of the cloud; ``table``
     the support plane n·x + d = 0 as its unit normal n (3,) and offset d (m), or None when it
-    is unknown. Everything in the canonical frame.
+    is unknown; ``completion`` samples (a, 3) a shape completion says are filled and (b, 3)
+    around them it says are empty (:func:`with_completion`), or None. Everything in the
+    canonical frame.
     """
 
     observed: torch.Tensor
@@ -115,6 +123,7 @@ class ViewEvidence:
     scale: float
     counts: dict[str, int] = field(default_factory=dict)
     table: tuple[torch.Tensor, float] | None = None
+    completion: tuple[torch.Tensor, torch.Tensor] | None = None
     _tree: cKDTree | None = None
 
     @property
@@ -181,6 +190,26 @@ def view_evidence(points: np.ndarray, viewpoint: np.ndarray, observed: int = 192
     return evidence
 
 
+def with_completion(evidence: ViewEvidence, completion: Any, samples: int = 256,
+                    seed: int = 0) -> ViewEvidence:
+    """``evidence`` with the completion term's samples, for ``completion`` a
+    :class:`dsq.completion.completer.ShapeCompletion` (anything with its ``bounds()`` and
+    ``occupancy(points)``): ``samples`` points drawn uniformly in the completion's bounds (``rng_for(seed, "completion-term")``), split by its occupancy into
+    filled and empty ones (the evidence itself is not changed; a new one shares its tensors)."""
+    from dataclasses import replace
+
+    lo, hi = completion.bounds()
+    points = rng_for(seed, "completion-term").uniform(lo, hi, size=(samples, 3))
+    filled = completion.occupancy(points)
+
+    def tensor(x: np.ndarray) -> torch.Tensor:
+        return torch.from_numpy(np.ascontiguousarray(apply_transform(evidence.frame, x), dtype=np.float32))
+
+    out = replace(evidence, completion=(tensor(points[filled]), tensor(points[~filled])))
+    out.counts = {**evidence.counts, "completion_filled": int(filled.sum()), "completion_empty": int((~filled).sum())}
+    return out
+
+
 def canonical_plane(table: TablePlane, frame: np.ndarray) -> tuple[np.ndarray, float]:
     """The unit normal (3,) and offset of ``table`` in the frame x' = R x + t of ``frame`` (4, 4):
     n' = R n and d' = d − n'·t, so that n'·x' + d' = n·x + d (a rotation keeps n unit)."""
@@ -242,9 +271,9 @@ def _pseudo_huber(x: torch.Tensor) -> torch.Tensor:
 
 def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvidence
                      ) -> dict[str, torch.Tensor]:
-    """The surface, free-space, silhouette and table terms (each (R,)) of unions params
-    (R, K, 8), poses (R, K, 4, 4) given in the evidence's canonical frame; the table term is 0
-    where the evidence has no table."""
+    """The surface, free-space, silhouette, table and completion terms (each (R,)) of unions
+    params (R, K, 8), poses (R, K, 4, 4) given in the evidence's canonical frame; the table and
+    completion terms are 0 where the evidence has none."""
     L = evidence.scale
     runs, parts = params.shape[:2]
     u, _ = undeform(to_canonical(evidence.observed.expand(runs * parts, -1, -1), pose.reshape(-1, 4, 4)),
@@ -255,7 +284,14 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
     outline = surface_grid(params.reshape(-1, 8), pose.reshape(-1, 4, 4)).reshape(runs, -1, 3)
     silhouette = _pseudo_huber(silhouette_gap(outline, evidence) / L).mean(-1)
     table = torch.zeros_like(surface) if evidence.table is None else table_term(outline, evidence)
-    return {"surface": surface, "free": free, "silhouette": silhouette, "table": table}
+    completion = torch.zeros_like(surface)
+    if evidence.completion is not None:
+        filled, empty = evidence.completion
+        if len(filled):
+            completion = completion + _pseudo_huber(torch.relu(union_signed_distance(filled, params, pose) / L)).mean(-1)
+        if len(empty):
+            completion = completion + _pseudo_huber(torch.relu(-union_signed_distance(empty, params, pose) / L)).mean(-1)
+    return {"surface": surface, "free": free, "silhouette": silhouette, "table": table, "completion": completion}
 
 
 def table_term(outline: torch.Tensor, evidence: ViewEvidence) -> torch.Tensor:
@@ -290,6 +326,8 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
                 + weights.silhouette * terms["silhouette"])
         if evidence.table is not None:  # without one the sum is the three terms', bit for bit
             data = data + weights.table * terms["table"]
+        if evidence.completion is not None:
+            data = data + weights.completion * terms["completion"]
         return data + weights.prior * prior, data, params, pose
 
     # Adam (Kingma & Ba 2015, torch's defaults) written out on the one tensor: constructing

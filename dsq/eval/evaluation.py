@@ -110,7 +110,7 @@ class Row:
 
 def _context(sample: Any, settings: EvaluateSettings) -> CloudEstimates:
     return CloudEstimates(sample.points, sample.camera, settings.estimate, _STATE.get("recogniser"), "evaluate",
-                          (sample.sample_id,))
+                          (sample.sample_id,), completer=_STATE.get("completer"))
 
 
 def _row(sample: EvalSample, method: str, table: str, dsqs: list[DSQ], seconds: float, settings: EvaluateSettings,
@@ -178,7 +178,7 @@ def _external_job(job: tuple[Any, EvaluateSettings]) -> list[Row]:
 
     sample, settings = job
     context = CloudEstimates(sample.points, sample.camera, settings.estimate, _STATE.get("recogniser"), "evaluate",
-                             (sample.sample_id,), table=sample.table)
+                             (sample.sample_id,), table=sample.table, completer=_STATE.get("completer"))
     res = settings.iou_resolution
     rows: list[Row] = []
     for method in table_methods(sample.protocol):
@@ -189,8 +189,8 @@ def _external_job(job: tuple[Any, EvaluateSettings]) -> list[Row]:
                               sample.table)
             seconds = time.perf_counter() - start
         elif METHODS[method].kind == "occupancy":  # the completion network: an occupancy field
-            completion = _STATE["completer"].complete(sample.points, sample.camera, sample.table, settings.seed)
-            seconds = time.perf_counter() - start
+            completion = context.completion()
+            seconds = context.seconds("completion")
             iou = iou_completion_mesh(completion, sample.mesh, res)
         elif METHODS[method].kind == "points":  # a naive completion: a mesh, scored as one
             shape = NAIVE_SHAPES[method](sample.points, sample.table)

@@ -26,6 +26,9 @@ LEVERS: tuple[tuple[str, dict[str, tuple[str, str]]], ...] = (
      {"tabletop": ("dsqnet_vis_no_table", "dsqnet_vis")}),
     ("a class-agnostic completion network (visible points' hull → completion)",
      {"free_pose": ("hull", "completion"), "tabletop": ("hull", "completion")}),
+    ("the completion as a refinement term (DSQNet + visibility → + completion)",
+     {"free_pose": ("dsqnet_vis", "dsqnet_comp"), "tabletop": ("dsqnet_vis", "dsqnet_comp"),
+      "objects": ("dsqnet_vis", "dsqnet_comp")}),
 )
 _ABLATION_COLUMNS = ("free_pose", "tabletop", "primitives", "objects")
 

@@ -212,6 +212,7 @@ def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tu
     thesis = load_thesis(thesis_path)
     seg = _json(reports / "train" / "seg_metrics.json")
     fit = _json(reports / "train" / "fit_metrics.json")
+    complete = _json(reports / "train" / "complete_metrics.json")
     ev = _json(reports / "eval" / "metrics.json")
     summaries = {t: _csv(reports / "eval" / f"{t}.csv") for t in ("primitives", "objects")}
     ood = {t: _csv(reports / "eval" / f"{t}.csv") for t in OOD_TABLES if (reports / "eval" / f"{t}.csv").is_file()}
@@ -327,10 +328,12 @@ The same for the twelve classes (Table 4.2 samples):
 |---|---|---|---|
 | segmentation (DGCNN) | matched point accuracy | {seg.get('test_accuracy', float('nan')):.3f} | {seg.get('train_seconds', float('nan')):.0f} s |
 | SDSFN | mean voxel IoU against the mesh, over primitives | {fit.get('test_iou_mesh_mean_over_primitives') or float('nan'):.3f} | {fit.get('train_seconds', float('nan')):.0f} s |
+| completion network | occupancy IoU at the queries of held-out meshes (validation) | {complete.get('val_iou', float('nan')):.3f} | {complete.get('train_seconds', float('nan')):.0f} s |
 
 Training ran on {fit.get('device', '?')} ({ev['hardware']}).
 """
-    metrics = {"train_seg": seg, "train_fit": fit, "evaluate": ev, "environment": ev.get("environment", {})}
+    metrics = {"train_seg": seg, "train_fit": fit, "train_complete": complete, "evaluate": ev,
+               "environment": ev.get("environment", {})}
     if (reports / "grasp" / "metrics.json").is_file():
         grasp = _json(reports / "grasp" / "metrics.json")
         text += "\n" + grasp_section(grasp, _csv(reports / "grasp" / "summary.csv"),
