@@ -86,7 +86,7 @@ class-agnostic completion network (below).
   {seg['config']['input_points']} points, widths {seg['config']['widths']}; fitting
   {fit['config']['input_points']} points, widths {fit['config']['widths']}, networks
   `{fit['config']['networks']}`.
-- **Trained** at commit `{commit}` by `dvc repro train_seg train_fit`, on {sm.get('device', '?')}:
+- **Shipped** at commit `{commit}`; trained by `dvc repro train_seg train_fit` on {sm.get('device', '?')}:
   segmentation {sm.get('train_seconds', 0):.0f} s, fitting {fm.get('train_seconds', 0):.0f} s.
 - **Files.** seg.pt {sizes['seg.pt'] / 1e6:.2f} MB, fit.pt {sizes['fit.pt'] / 1e6:.2f} MB, complete.pt
   {sizes['complete.pt'] / 1e6:.2f} MB; tensors and
