@@ -51,7 +51,8 @@ def _comparison_sentence(table: str, comparison: dict[str, Any]) -> str:
         return ""
     low, high = comparison["ci95"]
     verdict = ("above" if low > 0 else "below" if high < 0 else "not distinguishable from")
-    return (f"{_label(comparison['method'])} scores {comparison['iou']:.3f} against {comparison['best_naive_iou']:.3f} "
+    name = _label(comparison["method"])
+    return (f"{name[0].upper() + name[1:]} scores {comparison['iou']:.3f} against {comparison['best_naive_iou']:.3f} "
             f"for the best naive completion ({_label(comparison['best_naive'])}): {comparison['difference']:+.3f}, "
             f"paired 95 % bootstrap interval over the {comparison['meshes']} meshes [{low:+.3f}, {high:+.3f}], so it is "
             f"{verdict} it. It reaches {comparison['of_ceiling']:.0%} of the ceiling ({comparison['ceiling_iou']:.3f}).")
