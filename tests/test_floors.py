@@ -15,9 +15,9 @@ FLOORS: dict[str, tuple[str, ...]] = {
                    "dsq.atomic", "dsq.input_limits", "dsq.environment", "dsq.params_schema", "dsq.config",
                    "dsq.tables", "dsq.outputs", "dsq.profile", "dsq.workers_ray", "dsq.workers"),
     "geometry": ("dsq.shape", "dsq.cloud"),
-    "data": ("dsq.metrics", "dsq.objects", "dsq.render", "dsq.visualise", "dsq.trial_log"),
+    "data": ("dsq.metrics", "dsq.objects", "dsq.render", "dsq.visualise", "dsq.trial_log", "dsq.body_union"),
     "learning": ("dsq.data", "dsq.nets"),
-    "methods": ("dsq.train", "dsq.estimate", "dsq.grasp", "dsq.sim"),
+    "methods": ("dsq.train", "dsq.estimate", "dsq.grasp", "dsq.sim", "dsq.view_protocols", "dsq.completion"),
     "benchmarks": ("dsq.eval", "dsq.trials", "dsq.scene", "dsq.clutter"),
     "faces": ("dsq.report", "dsq.cli", "dsq.api", "dsq.ship_weights", "dsq.__main__"),
 }

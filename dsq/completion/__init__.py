@@ -1,5 +1,6 @@
-"""Class-agnostic shape completion of one partial view: an occupancy network trained on meshes
-of every kind, queried in a frame of the view (:mod:`~dsq.completion.frame`).
+"""Class-agnostic shape completion of one partial view: an occupancy network
+(:mod:`~dsq.completion.net`) trained on meshes of every kind, queried in a frame of the view
+(:mod:`~dsq.completion.frame`).
 
 Stage ``train_complete`` (:mod:`~dsq.completion.training`) trains it on meshes evaluation never
 sees (:mod:`~dsq.completion.meshes`, :mod:`~dsq.completion.data`);
