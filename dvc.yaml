@@ -329,6 +329,101 @@ stages:
       - reports/grasp/metrics.json:
           cache: false
 
+  clear_table:
+    cmd: >-
+      python -m stages.clear_table --params params.yaml --models data/models --out reports/clear_table
+      --logs data/clear_table/logs
+    deps:
+      - stages/__init__.py
+      - stages/clear_table.py
+      - dsq/__init__.py
+      - dsq/atomic.py
+      - dsq/config.py
+      - dsq/dispatch.py
+      - dsq/environment.py
+      - dsq/errors.py
+      - dsq/fields.py
+      - dsq/hardware.py
+      - dsq/input_limits.py
+      - dsq/methods.py
+      - dsq/params_schema.py
+      - dsq/seeding.py
+      - dsq/tables.py
+      - dsq/workers.py
+      - dsq/workers_ray.py
+      - dsq/cloud
+      - dsq/clutter
+      - dsq/data/__init__.py
+      - dsq/data/resample.py
+      - dsq/data/samples.py
+      - dsq/data/settings.py
+      - dsq/estimate/__init__.py
+      - dsq/estimate/hypotheses.py
+      - dsq/estimate/optimisation.py
+      - dsq/estimate/recognition.py
+      - dsq/estimate/table.py
+      - dsq/estimate/visibility.py
+      - dsq/grasp
+      - dsq/nets/__init__.py
+      - dsq/nets/device.py
+      - dsq/nets/dgcnn.py
+      - dsq/nets/fit_loss.py
+      - dsq/nets/knn.py
+      - dsq/nets/model_file.py
+      - dsq/nets/rotation.py
+      - dsq/nets/sdsfn.py
+      - dsq/nets/segmentation.py
+      - dsq/objects
+      - dsq/render/__init__.py
+      - dsq/render/camera.py
+      - dsq/render/noise.py
+      - dsq/render/raycast.py
+      - dsq/render/settings.py
+      - dsq/render/store.py
+      - dsq/scene/__init__.py
+      - dsq/scene/calibration.py
+      - dsq/scene/frame_io.py
+      - dsq/scene/obstacles.py
+      - dsq/scene/pipeline.py
+      - dsq/scene/segmentation.py
+      - dsq/shape/__init__.py
+      - dsq/shape/deformation.py
+      - dsq/shape/implicit.py
+      - dsq/shape/normals.py
+      - dsq/shape/ops.py
+      - dsq/shape/primitive.py
+      - dsq/shape/surface.py
+      - dsq/sim/__init__.py
+      - dsq/sim/collision.py
+      - dsq/sim/ik.py
+      - dsq/sim/limits.py
+      - dsq/sim/motion.py
+      - dsq/sim/panda.py
+      - dsq/sim/perception.py
+      - dsq/sim/physics.py
+      - dsq/sim/scene.py
+      - dsq/trial_log
+      - dsq/trials/__init__.py
+      - dsq/trials/household.py
+      - dsq/trials/release.py
+      - dsq/trials/trial.py
+      - dsq/trials/trial_objects.py
+      - dsq/trials/trial_stats.py
+      - dsq/trials/ycb.py
+      - data/models/seg.pt
+      - data/models/fit.pt
+    params:
+      - seed
+      - clear_table
+    outs:
+      - reports/clear_table/rounds.parquet
+      - data/clear_table/logs
+      - reports/clear_table/summary.csv:
+          cache: false
+    metrics:
+      - reports/clear_table/metrics.json:
+          cache: false
+
   report:
     cmd: >-
       python -m stages.report --params params.yaml --reports reports --thesis references/thesis.yaml
@@ -374,6 +469,7 @@ stages:
       - reports/grasp/failures.csv
       - reports/grasp/comparisons.csv
       - reports/grasp/sensitivity.csv
+      - reports/clear_table/metrics.json
     params:
       - profile
       - seed

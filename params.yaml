@@ -68,7 +68,8 @@ train_fit:
 # first `urdfs`; 000-099 are reserved for evaluation) and of synth's train-split objects, `views`
 # each (free pose and on the table, alternately); `points` per view, `queries` labelled queries
 # per view of which `batch_queries` per step; epochs of `steps_per_epoch` Adam steps; at most
-# `max_objects` of synth's train-split objects.
+# `max_objects` of synth's train-split objects; the decoder reads each query's distances to its
+# `local_k` nearest visible points (0: the shape code alone).
 train_complete:
   urdfs: 900
   max_objects: 100000  # all of them
@@ -84,6 +85,7 @@ train_complete:
   code: 256
   width: 128
   blocks: 4
+  local_k: 8
   workers: 2
 
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
@@ -144,6 +146,25 @@ grasp:
     trials_per_object: 5
     finger_friction: [0.8, 1.0]
     pad_radius_mm: [5.0, 10.0]
+
+# The clear-the-table benchmark (VGN's protocol, docs/clear_table.md): `scenes` seeded scenes per
+# layout of `objects` objects drawn from `sets` (thesis: the Table 4.3 objects, `instances` YCB-sized
+# instances each; household: the household meshes); every method clears every scene round by round
+# (one depth image, its best reachable grasp of the first `max_attempts`, `grasp_samples` per object)
+# until the table is clear, `max_failures` failures in a row or `max_rounds` rounds.
+clear_table:
+  layouts: [packed, pile]
+  scenes: 10
+  # dsqnet_vis (the project's; the issue's sdsfn) is paired against each of the others.
+  methods: [dsqnet_vis, gt, hull, obb]
+  objects: 5
+  sets: [thesis, household]
+  instances: 3
+  grasp_samples: 300
+  max_attempts: 12
+  max_rounds: 10
+  max_failures: 2
+  workers: 2
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.

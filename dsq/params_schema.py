@@ -148,6 +148,9 @@ TRAIN_COMPLETE: list[Field] = [
     Field("train_complete.code", "int", 4, 4096),
     Field("train_complete.width", "int", 4, 4096),
     Field("train_complete.blocks", "int", 1, 64),
+    # Visible neighbours whose distances the decoder reads per query (0: the shape code alone);
+    # at most train_complete.points.
+    Field("train_complete.local_k", "int", 0, 64),
     Field("train_complete.workers", "int", 1, 64),
 ]
 
@@ -223,6 +226,40 @@ GRASP: list[Field] = [
     *RENDER[1:],
 ]
 
+#: ``dsq.clutter.planning.CLUTTER_METHODS``: the clear-the-table benchmark's methods.
+CLUTTER_METHODS: tuple[str, ...] = ("dsqnet_vis", "gt", "hull", "obb")
+#: ``dsq.clutter.layouts.LAYOUTS``: its scene layouts.
+CLUTTER_LAYOUTS: tuple[str, ...] = ("packed", "pile")
+#: ``dsq.clutter.runner.POOL_SETS``: the object sets its scenes draw from.
+CLUTTER_SETS: tuple[str, ...] = ("thesis", "household")
+
+#: Stage ``clear_table`` (``dsq.clutter.runner.BenchmarkSettings``; docs/clear_table.md).
+CLEAR_TABLE: list[Field] = [
+    SEED,
+    # The layouts run, in this order: packed (standing side by side), pile (dropped into a box).
+    Field("clear_table.layouts", "list", choices=CLUTTER_LAYOUTS),
+    # Seeded scenes per layout (scene i of packed and scene i of pile are different scenes).
+    Field("clear_table.scenes", "int", 1, 10_000),
+    # The methods that clear every scene; dsqnet_vis is paired against each of the others.
+    Field("clear_table.methods", "list", choices=CLUTTER_METHODS),
+    # Distinct objects drawn per scene (at most the pool's size, checked by the settings).
+    Field("clear_table.objects", "int", 1, 24),
+    # The pool: thesis (the 14 Table 4.3 objects), household (the 10 household meshes).
+    Field("clear_table.sets", "list", choices=CLUTTER_SETS),
+    # YCB-sized instances of each Table 4.3 object; a scene draws one of them.
+    Field("clear_table.instances", "int", 1, 100),
+    # Antipodal samples per object of the grasp planners.
+    Field("clear_table.grasp_samples", "int", 20, 100_000),
+    # The first this many grasps of a round's ranking are tried for reachability.
+    Field("clear_table.max_attempts", "int", 1, 1000),
+    # A scene's loop ends after this many rounds, ...
+    Field("clear_table.max_rounds", "int", 1, 100),
+    # ... after this many failed rounds in a row, or when the table is clear.
+    Field("clear_table.max_failures", "int", 1, 100),
+    # Worker processes, one scene at a time each (the records do not depend on their number).
+    Field("clear_table.workers", "int", 1, 64),
+]
+
 REPORT: list[Field] = [
     SEED,
     # The galleries of the evaluation's estimates: samples shown per class.
@@ -239,6 +276,7 @@ STAGES: dict[str, list[Field]] = {
     "train_complete": TRAIN_COMPLETE,
     "evaluate": EVALUATE,
     "grasp": GRASP,
+    "clear_table": CLEAR_TABLE,
     "report": REPORT,
 }
 

@@ -80,6 +80,7 @@ train_complete:
   code: 512
   width: 256
   blocks: 5
+  local_k: 8
   workers: 16
 
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
@@ -140,6 +141,25 @@ grasp:
     trials_per_object: 5
     finger_friction: [0.8, 1.0]
     pad_radius_mm: [5.0, 10.0]
+
+# The clear-the-table benchmark (VGN's protocol, docs/clear_table.md): `scenes` seeded scenes per
+# layout of `objects` objects drawn from `sets` (thesis: the Table 4.3 objects, `instances` YCB-sized
+# instances each; household: the household meshes); every method clears every scene round by round
+# (one depth image, its best reachable grasp of the first `max_attempts`, `grasp_samples` per object)
+# until the table is clear, `max_failures` failures in a row or `max_rounds` rounds.
+clear_table:
+  layouts: [packed, pile]
+  scenes: 50
+  # dsqnet_vis (the project's; the issue's sdsfn) is paired against each of the others.
+  methods: [dsqnet_vis, gt, hull, obb]
+  objects: 5
+  sets: [thesis, household]
+  instances: 3
+  grasp_samples: 300
+  max_attempts: 12
+  max_rounds: 10
+  max_failures: 2
+  workers: 2
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.

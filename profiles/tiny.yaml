@@ -80,6 +80,7 @@ train_complete:
   code: 16
   width: 16
   blocks: 1
+  local_k: 4
   workers: 1
 
 # Where evaluate and grasp run their jobs (evaluate.workers / grasp.workers at a time): local
@@ -137,6 +138,25 @@ grasp:
     trials_per_object: 1
     finger_friction: [1.0]
     pad_radius_mm: []
+
+# The clear-the-table benchmark (VGN's protocol, docs/clear_table.md): `scenes` seeded scenes per
+# layout of `objects` objects drawn from `sets` (thesis: the Table 4.3 objects, `instances` YCB-sized
+# instances each; household: the household meshes); every method clears every scene round by round
+# (one depth image, its best reachable grasp of the first `max_attempts`, `grasp_samples` per object)
+# until the table is clear, `max_failures` failures in a row or `max_rounds` rounds.
+clear_table:
+  layouts: [packed]
+  scenes: 1
+  # dsqnet_vis (the project's; the issue's sdsfn) is paired against each of the others.
+  methods: [dsqnet_vis, hull]
+  objects: 2
+  sets: [thesis]
+  instances: 1
+  grasp_samples: 300
+  max_attempts: 12
+  max_rounds: 2
+  max_failures: 2
+  workers: 1
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.

@@ -17,11 +17,20 @@ from dsq.clutter.scene import build_clutter_scene, render_depth
 from dsq.clutter.stats import compare, summarise
 from dsq.seeding import rng_for
 from dsq.trial_log import TrialLogger, read_trial_log
+from tests.conftest import ROOT
 from tests.test_clutter_layouts import primitive_object
 
 
+def benchmark_settings(profile: str = "small", **changes) -> BenchmarkSettings:
+    """The benchmark's settings as a profile gives them (the profile is their one home)."""
+    from dsq.config import load_params
+
+    settings = BenchmarkSettings.from_params(load_params(ROOT / "profiles" / f"{profile}.yaml"))
+    return dataclasses.replace(settings, **changes)
+
+
 def _two_boxes():
-    settings = round_settings(BenchmarkSettings())
+    settings = round_settings(benchmark_settings())
     objects = [primitive_object("tall_box", "box", sx=0.05, sy=0.06, sz=0.08),
                primitive_object("cube", "box", sx=0.05, sy=0.05, sz=0.05)]
     scene = build_clutter_scene(objects, settings.trial.scene)
@@ -102,7 +111,7 @@ def test_every_method_plans_on_the_image_and_names_the_right_objects() -> None:
 
 
 def test_scene_draws_are_seeded_and_the_figures_pair_the_same_scenes() -> None:
-    settings = BenchmarkSettings(scenes=4, layouts=("packed", "pile"))
+    settings = benchmark_settings(scenes=4, layouts=("packed", "pile"))
     draws = scene_draws(settings)
     assert draws == scene_draws(settings) and len(draws) == 8
     names = [(s, n) for _, _, _, objects in draws for s, n, _ in objects]

@@ -110,3 +110,40 @@ def test_shadows_lie_on_the_table_and_are_flagged() -> None:
     assert x[0, :7, 3].eq(0).all() and x[0, 7:, 3].eq(1).all()
     torch.testing.assert_close(x[1, 7:, :3], points[1])  # no table: the points again, flagged 0
     assert x[1, :, 3].eq(0).all()
+
+
+def test_local_features_closed_form_and_invariant_to_the_augmentation() -> None:
+    from dsq.completion.net import local_features
+
+    points = torch.tensor([[[0.0, 0.0, 0.0], [1.0, 0.0, 0.5], [0.0, 2.0, -0.5]]])
+    table = torch.tensor([[0.0, -1.0, 0.0, 0.3, 1.0]])  # the plane y = 0.3, "up" along −y
+    queries = torch.tensor([[[0.0, 0.0, 0.7], [1.0, 0.1, 0.2]]])
+    f = local_features(points, queries, table, 2)
+    assert f.shape == (1, 2, 6)
+    # query 0: straight behind point 0 by 0.7, then point 1 one unit across, 0.2 behind it
+    torch.testing.assert_close(f[0, 0], torch.tensor([0.0, 1.0, 0.7, 0.2, 0.7, 0.3]))
+    # query 1: 0.1 across from point 1 and 0.3 in front of it; nearest 3-D distance √0.1
+    torch.testing.assert_close(f[0, 1, [0, 2, 4, 5]], torch.tensor([0.1, -0.3, 0.1 ** 0.5, 0.2]))
+    # without a table the height is 0
+    assert float(local_features(points, queries, torch.zeros(1, 5), 2)[0, 0, -1]) == 0.0
+    # turning and mirroring the view (the training's augmentation) leaves every feature alone
+    rng = torch.Generator().manual_seed(3)
+    cloud, q = torch.randn(2, 40, 3, generator=rng), torch.randn(2, 30, 3, generator=rng)
+    codes = torch.tensor([[0.0, -1.0, 0.0, 0.4, 1.0], [0.0, 0.0, 0.0, 0.0, 0.0]])
+    turned = turn_batch(cloud, codes, q, torch.tensor([0.7, -2.0]), torch.tensor([True, False]))
+    torch.testing.assert_close(local_features(*turned[:1], turned[2], turned[1], 8), local_features(cloud, q, codes, 8))
+
+
+def test_a_network_with_local_features_round_trips_and_reads_its_neighbours(tmp_path: Path) -> None:
+    torch.manual_seed(1)
+    net = CompletionNet(16, 16, 16, 1, local_k=4)
+    config = {"point_width": 16, "code": 16, "width": 16, "blocks": 1, "local_k": 4, "input_points": 32}
+    save_model(tmp_path / "complete.pt", "completion", config, {"net": net.state_dict()}, {})
+    loaded = Completer.load(tmp_path / "complete.pt")
+    assert loaded.net.local_k == 4
+    x, code, q = torch.randn(1, 32, 3), torch.zeros(1, 5), torch.randn(1, 10, 3)
+    torch.testing.assert_close(loaded.net(x, code, q), net(x, code, q))
+    # moving one visible point changes the logits of the queries near it, through the features
+    moved = x.clone()
+    moved[0, 0] += 0.5
+    assert not torch.allclose(net.decode(net.encode(x, code), q, moved, code), net(x, code, q))

@@ -162,7 +162,8 @@ def test_rng_for_is_keyed_and_stable() -> None:
 # --------------------------------------------------------------------- whole-file checks
 
 SHIPPED = ["params.yaml", "profiles/tiny.yaml", "profiles/small.yaml", "profiles/paper.yaml"]
-STAGE_NAMES = ["synth", "render", "shard", "train_seg", "train_fit", "train_complete", "evaluate", "report", "grasp"]
+STAGE_NAMES = ["synth", "render", "shard", "train_seg", "train_fit", "train_complete", "evaluate", "report", "grasp",
+               "clear_table"]
 
 
 def tiny() -> dict:
@@ -210,6 +211,10 @@ def run_stage_entry(stage: str, params: dict, tmp: Path) -> None:
         from dsq.trials.grasp_stage import run_grasp_stage
 
         run_grasp_stage(params, tmp / "models", tmp / "grasp")
+    elif stage == "clear_table":
+        from dsq.clutter.stage import run_clear_table_stage
+
+        run_clear_table_stage(params, tmp / "models", tmp / "clear_table", tmp / "logs")
     else:  # pragma: no cover
         raise AssertionError(stage)
 

@@ -13,7 +13,7 @@ import pytest
 import dsq
 from dsq.errors import DsqError
 
-STAGES = ("synth", "render", "shard", "train_seg", "train_fit", "evaluate", "grasp", "report")
+STAGES = ("synth", "render", "shard", "train_seg", "train_fit", "evaluate", "grasp", "clear_table", "report")
 
 
 def _dsq_modules() -> list[str]:

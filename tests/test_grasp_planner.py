@@ -161,6 +161,39 @@ def test_max_checked_bounds_the_exact_test_and_max_grasps_cuts() -> None:
         assert a.score == b.score
 
 
+def test_with_max_grasps_the_exact_test_stops_once_enough_are_free() -> None:
+    tilts = tilted(40, seed=2)
+    best_first = [int(i) for i in np.argsort(-np.cos(tilts), kind="stable")]
+    blocked = frozenset(best_first[1:8:2])  # 4 of the first 8 collide
+    settings = PlannerSettings(max_grasps=3)
+    lazy_toy = Toy(tilts, exact=blocked)
+    lazy = plan(lazy_toy, FLOOR, UP, np.random.default_rng(0), settings)
+    everything = plan(Toy(tilts, exact=blocked), FLOOR, UP, np.random.default_rng(0))
+    # the same grasps as testing every candidate and cutting ...
+    assert indices(lazy) == indices(everything)[:3] == [best_first[0], best_first[2], best_first[4]]
+    # ... from one chunk of 2 · max_grasps tests instead of all 40
+    assert [len(c) for c in lazy_toy.exact_calls] == [6]
+    # a chunk that leaves too few free grasps is followed by the next one
+    crowded_toy = Toy(tilts, exact=frozenset(best_first[:5]))
+    crowded = plan(crowded_toy, FLOOR, UP, np.random.default_rng(0), settings)
+    assert indices(crowded) == best_first[5:8]
+    assert [len(c) for c in crowded_toy.exact_calls] == [6, 6]
+
+
+def test_a_geometry_builds_its_collider_once_per_hand() -> None:
+    toy = Toy(np.zeros(1))
+    built: list[int] = []
+
+    def build() -> object:
+        built.append(1)
+        return object()
+
+    hand, other = load_panda_hand(), object()
+    first = toy.cached_collider(hand, build)
+    assert toy.cached_collider(hand, build) is first and len(built) == 1
+    assert toy.cached_collider(other, build) is not first and len(built) == 2
+
+
 def test_equal_scores_keep_the_proposal_order_and_nothing_proposed_is_nothing() -> None:
     toy = Toy(np.zeros(3))
     assert indices(plan(toy, FLOOR, UP, np.random.default_rng(0))) == [0, 1, 2]

@@ -214,3 +214,35 @@ def test_grasp_artifacts(tiny_repo: Path) -> None:
     assert "The trials' own method is\n**DSQNet + visibility** (`dsqnet_vis`" in report
     for name in ("success.png", "trial.png"):
         assert (tiny_repo / "reports/figures" / name).read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+def test_clear_table_artifacts(tiny_repo: Path) -> None:
+    from dsq.trial_log import read_trial_log
+    from dsq.trials.trial import FAILURE_STAGES
+
+    cfg = load_params(tiny_repo / "params.yaml")["clear_table"]
+    metrics = json.loads((tiny_repo / "reports/clear_table/metrics.json").read_text())
+    assert list(metrics["layouts"]) == cfg["layouts"] and metrics["profile"] == "tiny" and metrics["hardware"]
+    for methods in metrics["layouts"].values():
+        assert set(methods) == set(cfg["methods"])
+        for m in methods.values():
+            low, high = m["success_wilson_95"]
+            assert m["scenes"] == cfg["scenes"] and 1 <= m["grasps"] <= cfg["scenes"] * cfg["max_rounds"]
+            assert low <= m["success_rate"] <= high and set(m["failures"]) <= set(FAILURE_STAGES)
+    # dsqnet_vis paired with every other method over the same scenes, with exact p values.
+    for layout in cfg["layouts"]:
+        pairs = metrics["comparisons"][layout]
+        assert set(pairs) == set(cfg["methods"]) - {"dsqnet_vis"}
+        assert all(c["scenes"] == cfg["scenes"] and 0 <= c["cleared"]["p"] <= 1 for c in pairs.values())
+    rows = pq.read_table(tiny_repo / "reports/clear_table/rounds.parquet").to_pylist()
+    assert len(rows) == sum(m["grasps"] for ms in metrics["layouts"].values() for m in ms.values())
+    for r in rows:
+        assert (r["failure_stage"] is None) == r["success"]
+        log = read_trial_log(tiny_repo / r["log"])
+        assert log.metadata["method"] == r["method"] and log.metadata["set"] == r["layout"]
+    summary = (tiny_repo / "reports/clear_table/summary.csv").read_text().splitlines()
+    assert summary[0].startswith("layout,method,scenes,grasps,successes,success_rate")
+    assert len(summary) == 1 + len(cfg["layouts"]) * len(cfg["methods"])
+    report = (tiny_repo / "reports/REPORT.md").read_text()
+    assert "## Clear the table (VGN's protocol)" in report and "### Packed (1 scene)" in report
+    assert json.loads((tiny_repo / "reports/metrics.json").read_text())["clear_table"] == metrics

@@ -28,7 +28,7 @@ def _driver_imports(stage: str) -> list[tuple[str, str]]:
 
 def test_every_stage_calls_its_own_driver() -> None:
     assert STAGES == ["synth", "render", "shard", "train_seg", "train_fit", "train_complete", "evaluate", "grasp",
-                      "report"]
+                      "clear_table", "report"]
     for stage in STAGES:
         imports = _driver_imports(stage)
         assert [name for _, name in imports] == [f"run_{stage}_stage"], stage

@@ -247,9 +247,9 @@ def test_the_release_is_planned_without_the_simulated_object_pose(monkeypatch: p
                        np.random.default_rng(3), _settings(), _true_parts_perception, None)
     assert result.success, result.failure_stage
     assert callers and any("_in_bin" in c for c in callers)  # the spy sees the outcome checks
-    release = {"_release_configuration", "release_grip_pose", "known_shape"}
+    release = {"release_configuration", "release_grip_pose", "known_shape"}
     assert not any(c & release for c in callers)
-    assert "scene" not in inspect.signature(trial._release_configuration).parameters
+    assert "scene" not in inspect.signature(trial.release_configuration).parameters
 
 
 def test_release_pose_centres_the_carried_shape_over_the_bin() -> None:

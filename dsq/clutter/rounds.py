@@ -9,7 +9,7 @@ Each round (:func:`clear_table`):
    every method meets the same first image of a scene.
 2. **Plan.** The method's ranked grasps over the whole scene (:mod:`dsq.clutter.planning`);
    none: ``no_grasp``.
-3. **Reach.** The trials' reachability test (:func:`dsq.trials.trial._reachable`: IK for the
+3. **Reach.** The trials' reachability test (:func:`dsq.trials.trial.reachable`: IK for the
    pre-grasp, the straight-line approach, lift, rise and carry; the first
    ``max_attempts`` grasps of the ranking, each either way round); none: ``unreachable``.
 4. **Execute** (:func:`execute_grasp`, the trial's ``_execute`` with the grasped body made
@@ -56,11 +56,11 @@ from dsq.sim import motion, panda
 from dsq.sim.ik import pose_errors
 from dsq.trials.trial import (
     FAILURE_STAGES,
-    HELD_DRIFT,
+    Plan,
+    Recorder,
     TrialSettings,
-    _Plan,
-    _reachable,
-    _release_configuration,
+    reachable,
+    release_configuration,
 )
 
 __all__ = [
@@ -156,23 +156,10 @@ class SceneRecord:
                 "rounds": [asdict(r) for r in self.rounds]}
 
 
-class _Recorder:
-    """Samples the joint states and the pose of the object in ``focus`` at ``rate`` Hz into the
-    log (nothing when ``log`` is None)."""
-
-    def __init__(self, scene: ClutterScene, log: Any, rate: float) -> None:
-        self.scene, self.log, self.focus = scene, log, -1
-        self.every = max(1, int(round(1.0 / (rate * scene.model.opt.timestep))))
-        self.count = 0
-
-    def __call__(self, data: mujoco.MjData) -> None:
-        self.count += 1
-        if self.log is None or self.count % self.every:
-            return
-        m = self.scene.model
-        self.log.joint_state(data.time, data.qpos[panda.arm_qpos_indices(m)], panda.gripper_width(m, data))
-        if self.focus >= 0:
-            self.log.object_pose(data.time, self.scene.pose(self.focus))
+def _no_pose() -> None:
+    """The recorder's object pose between grasps: none (the log's one object frame holds the
+    object in the hand, from the close to the end of the round)."""
+    return None
 
 
 def _in_hand(scene: ClutterScene, i: int) -> np.ndarray:
@@ -192,10 +179,12 @@ def _grasped(scene: ClutterScene, planned: int) -> int:
     return held[0]
 
 
-def execute_grasp(scene: ClutterScene, plan: _Plan, candidate: Candidate, settings: TrialSettings,
-                  recorder: _Recorder, event: Callable[[str, str], None]) -> tuple[bool, str | None, int]:
+def execute_grasp(scene: ClutterScene, plan: Plan, candidate: Candidate, settings: TrialSettings,
+                  recorder: Recorder, event: Callable[[str, str], None]) -> tuple[bool, str | None, int]:
     """Approach, close, lift, carry and release (module docstring, step 4); the success, the
-    failure stage (None on success) and the grasped object's index (−1: none)."""
+    failure stage (None on success) and the grasped object's index (−1: none). From the close
+    on, ``recorder`` (:class:`dsq.trials.trial.Recorder`) logs the pose of the object in the
+    hand."""
     model, data = scene.model, scene.data
     planned = candidate.target
     motion.set_gripper(model, data, min(plan.grasp.opening + 0.01, panda.MAX_WIDTH), 0.3, recorder)
@@ -219,13 +208,13 @@ def execute_grasp(scene: ClutterScene, plan: _Plan, candidate: Candidate, settin
         motion.follow_path(model, data, plan.lift_path, 1.0, 0.2, recorder)
         event("lift", "nothing in the hand")
         return False, "slipped_on_lift", -1
-    recorder.focus = body
+    recorder.pose = lambda: scene.pose(body)
     z0 = scene.pose(body)[2, 3]
     in_hand = _in_hand(scene, body)
 
     def held() -> bool:
         drift = float(np.linalg.norm(_in_hand(scene, body)[:3, 3] - in_hand[:3, 3]))
-        return motion.held_by_both_fingers(model, data, int(scene.bodies[body])) or drift < HELD_DRIFT
+        return motion.held_by_both_fingers(model, data, int(scene.bodies[body])) or drift < motion.HELD_DRIFT
 
     motion.follow_path(model, data, plan.lift_path, 1.0, 0.2, recorder)
     lifted = scene.pose(body)[2, 3] - z0
@@ -236,7 +225,7 @@ def execute_grasp(scene: ClutterScene, plan: _Plan, candidate: Candidate, settin
     if not held() or scene.pose(body)[2, 3] < z0 + 0.5 * settings.lift:
         event("carry", "dropped on the way")
         return False, "dropped_in_transit", body
-    q = _release_configuration(model, data, plan, candidate.shape, scene.config)
+    q = release_configuration(model, data, plan, candidate.shape, scene.config)
     motion.move_arm(model, data, q, 0.8, 0.2, recorder)
     motion.set_gripper(model, data, panda.MAX_WIDTH, 0.4, recorder)
     motion.hold(model, data, 1.0, recorder)
@@ -245,7 +234,7 @@ def execute_grasp(scene: ClutterScene, plan: _Plan, candidate: Candidate, settin
     return success, None if success else "missed_bin", body
 
 
-def _retreat(scene: ClutterScene, plan: _Plan | None, stage: str | None, recorder: _Recorder) -> None:
+def _retreat(scene: ClutterScene, plan: Plan | None, stage: str | None, recorder: Recorder) -> None:
     """Open the hand, back out along the approach when the hand stopped among the objects,
     and go home."""
     model, data = scene.model, scene.data
@@ -275,7 +264,7 @@ def _tidy(scene: ClutterScene, area: np.ndarray) -> tuple[list[int], list[int]]:
 
 
 def _round(scene: ClutterScene, planner: Planner, settings: RoundSettings, seed: int, r: int, area: np.ndarray,
-           recorder: _Recorder, log: Any) -> RoundRecord:
+           recorder: Recorder, log: Any) -> RoundRecord:
     """Round ``r`` of :func:`clear_table` (module docstring, steps 1–5)."""
     began = time.perf_counter()
 
@@ -298,7 +287,7 @@ def _round(scene: ClutterScene, planner: Planner, settings: RoundSettings, seed:
             log.primitives(t, estimates)
     success, stage, grasped, planned, plan = False, "no_grasp", -1, -1, None
     if result.candidates:
-        plan = _reachable(scene, [c.grasp for c in result.candidates], settings.trial)  # type: ignore[arg-type]
+        plan = reachable(scene, [c.grasp for c in result.candidates], settings.trial)  # type: ignore[arg-type]
         chosen = None
         if plan is not None:
             candidate = next(c for c in result.candidates if c.grasp is plan.grasp)  # identity: arrays inside
@@ -315,7 +304,7 @@ def _round(scene: ClutterScene, planner: Planner, settings: RoundSettings, seed:
     else:
         event("plan", result.note or "no grasp found")
     _retreat(scene, plan, stage, recorder)
-    recorder.focus = -1
+    recorder.pose = _no_pose
     cleared, lost = _tidy(scene, area)
     names = [o.label for o in scene.objects]
     return RoundRecord(r, _name(scene, planned), _name(scene, grasped), bool(success), stage,
@@ -333,7 +322,7 @@ def clear_table(scene: ClutterScene, planner: Planner, method: str, settings: Ro
     started = time.perf_counter()
     area = settings.layout.area_box(scene.config.table_top)
     record = SceneRecord(layout, index, int(seed), method, [o.label for o, on in zip(scene.objects, scene.active) if on])
-    recorder = _Recorder(scene, log, settings.trial.log_rate)
+    recorder = Recorder(scene, log, settings.trial.log_rate, _no_pose)
     in_row = 0
     for r in range(settings.max_rounds):
         if not scene.active.any() or in_row >= settings.max_failures:

@@ -1,12 +1,17 @@
 """Scenes × methods over workers: which objects each scene gets, its layout, the loop of every
 method on the same settled scene, one MCAP log per (scene, method).
 
+**Settings.** :class:`BenchmarkSettings`, built from the params' ``clear_table`` section and
+the top-level ``seed`` (:meth:`BenchmarkSettings.from_params`; stage ``clear_table`` and
+``benchmarks/clear_table.py`` both build it there).
+
 **Objects.** Scene ``index`` of a layout draws :attr:`BenchmarkSettings.objects` distinct
-objects from the pool of the Table 4.3 objects (:data:`dsq.trials.trial_objects.THESIS_OBJECTS`,
-each as one of ``instances`` YCB-sized instances, :func:`dsq.trials.trial_objects.thesis_instance`)
-and the household set (:data:`dsq.trials.household.HOUSEHOLD_MESHES`), with
-``rng_for(seed, "clutter-objects", layout, index)``. Objects are built in the driver, once
-each (:func:`pool_object`), and sent with the jobs.
+objects from the pool of its ``sets`` (:func:`pool`): the Table 4.3 objects
+(:data:`dsq.trials.trial_objects.THESIS_OBJECTS`, each as one of ``instances`` YCB-sized
+instances, :func:`dsq.trials.trial_objects.thesis_instance`) and the household set
+(:data:`dsq.trials.household.HOUSEHOLD_MESHES`), with ``rng_for(seed, "clutter-objects",
+layout, index)``. Objects are built in the driver, once each (:func:`pool_object`), and sent
+with the jobs.
 
 **Jobs.** One job per scene: the worker builds the scene, lays it out with
 ``rng_for(scene seed, "clutter-layout")``, saves its state, and for each method restores that
@@ -23,16 +28,23 @@ from __future__ import annotations
 import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any, Sequence
+from typing import Any, Mapping, Sequence
 
 import numpy as np
 
+from dsq import params_schema
+from dsq.atomic import path_inside
+from dsq.config import ParamError, validate
+from dsq.params_schema import from_key
 from dsq.seeding import rng_for
 
 __all__ = [
+    "FIELDS",
+    "POOL_SETS",
     "BenchmarkSettings",
     "SceneJob",
     "clutter_object",
+    "log_name",
     "pool",
     "pool_object",
     "run_benchmark",
@@ -43,36 +55,71 @@ __all__ = [
 ]
 
 
+#: The params fields of the benchmark (stage ``clear_table``).
+FIELDS = params_schema.CLEAR_TABLE
+#: The object sets of the pool, in pool order: the Table 4.3 objects, the household meshes.
+POOL_SETS: tuple[str, ...] = ("thesis", "household")
+
+
 @dataclass(frozen=True)
 class BenchmarkSettings:
-    """What the benchmark runs: ``scenes`` per layout of ``layouts``, ``methods``, ``objects``
-    per scene, ``instances`` per Table 4.3 object, on ``workers``, from ``seed``; the trials'
-    ``grasp_samples`` and ``max_attempts``; ``max_rounds`` and ``max_failures`` of the loop;
-    ``models_dir`` the networks (``data/models`` when it exists, else the shipped
-    ``dsq/weights``); ``log_dir`` the MCAP folder (None: no logs)."""
+    """What the benchmark runs (the params' ``clear_table`` section, docs/clear_table.md):
+    ``scenes`` per layout of ``layouts``, ``methods``, ``objects`` per scene drawn from the
+    pool of ``sets`` (:func:`pool`), ``instances`` per Table 4.3 object, on ``workers``, from
+    ``seed``; the trials' ``grasp_samples`` and ``max_attempts``; ``max_rounds`` and
+    ``max_failures`` of the loop. Not params: ``models_dir``, the networks' folder, and
+    ``log_dir``, the MCAP folder (None: no logs)."""
 
-    scenes: int = 10
-    layouts: tuple[str, ...] = ("packed", "pile")
-    methods: tuple[str, ...] = ("dsqnet_vis", "gt", "hull", "obb")
-    objects: int = 5
-    instances: int = 3
-    workers: int = 2
-    seed: int = 0
-    grasp_samples: int = 300
-    max_attempts: int = 12
-    max_rounds: int = 10
-    max_failures: int = 2
+    scenes: int
+    layouts: tuple[str, ...]
+    methods: tuple[str, ...]
+    objects: int
+    sets: tuple[str, ...]
+    instances: int
+    workers: int
+    grasp_samples: int
+    max_attempts: int
+    max_rounds: int
+    max_failures: int
+    seed: int = from_key("seed")
     models_dir: str = "dsq/weights"
     log_dir: str | None = None
 
+    @classmethod
+    def from_params(cls, params: Mapping[str, Any], models_dir: str | Path = "dsq/weights",
+                    log_dir: str | Path | None = None) -> "BenchmarkSettings":
+        """Validate the ``clear_table`` fields and the seed of ``params`` (:class:`ParamError`,
+        one line) and build the settings; ``objects`` may not exceed the pool of ``sets``."""
+        validate(dict(params), FIELDS)
+        settings = params_schema.build_settings(cls, params, "clear_table", models_dir=str(models_dir),
+                                                log_dir=None if log_dir is None else str(log_dir))
+        available = len(pool(settings.sets))
+        if settings.objects > available:
+            raise ParamError(f"params: 'clear_table.objects' = {settings.objects} is more than the {available} "
+                             f"objects of clear_table.sets {list(settings.sets)}")
+        return settings
 
-def pool() -> list[tuple[str, str]]:
+    def record(self) -> dict[str, Any]:
+        """The params' part of the settings as plain values (the logs' metadata, the metrics):
+        no paths, so a log's bytes do not depend on where it was written."""
+        return {k: list(v) if isinstance(v, tuple) else v for k, v in dataclasses.asdict(self).items()
+                if k not in ("models_dir", "log_dir")}
+
+
+def pool(sets: Sequence[str] = POOL_SETS) -> list[tuple[str, str]]:
     """The objects a scene draws from: (``"thesis"``, name) for each Table 4.3 object, then
-    (``"household"``, name) for each household mesh."""
+    (``"household"``, name) for each household mesh, of the ``sets`` among them (always in
+    this order, whatever the order of ``sets``)."""
     from dsq.trials.household import HOUSEHOLD_MESHES
     from dsq.trials.trial_objects import THESIS_OBJECTS
 
-    return [("thesis", n) for n in THESIS_OBJECTS] + [("household", e.name) for e in HOUSEHOLD_MESHES]
+    every = [("thesis", n) for n in THESIS_OBJECTS] + [("household", e.name) for e in HOUSEHOLD_MESHES]
+    return [entry for entry in every if entry[0] in sets]
+
+
+def log_name(layout: str, index: int, method: str) -> str:
+    """The MCAP file name of one scene and method: ``<layout>-<index:03d>-<method>.mcap``."""
+    return f"{layout}-{index:03d}-{method}.mcap"
 
 
 _POOL_CACHE: dict[tuple[str, str, int, int], Any] = {}
@@ -111,7 +158,7 @@ class SceneJob:
 def scene_draws(settings: BenchmarkSettings) -> list[tuple[str, int, int, list[tuple[str, str, int]]]]:
     """Every scene's ``(layout, index, scene seed, objects)``, the objects as (set, name,
     instance) pool entries (module docstring); layouts in order, scenes by index."""
-    entries = pool()
+    entries = pool(settings.sets)
     draws = []
     for layout in settings.layouts:
         for index in range(settings.scenes):
@@ -206,11 +253,11 @@ def run_scene_job(job: SceneJob) -> list[dict[str, Any]]:
         else:
             from dsq.trial_log import TrialLogger
 
-            name = f"{job.layout}-{job.index:03d}-{method}"
-            metadata = {"trial_id": name, "object": "+".join(o.label for o in objects), "class": "clutter",
-                        "set": job.layout, "method": method, "seed": job.seed,
-                        "params": {"benchmark": "clear_table", **dataclasses.asdict(job.settings)}}
-            with TrialLogger(Path(log_dir) / f"{name}.mcap", metadata) as log:
+            name = log_name(job.layout, job.index, method)
+            metadata = {"trial_id": name.removesuffix(".mcap"), "object": "+".join(o.label for o in objects),
+                        "class": "clutter", "set": job.layout, "method": method, "seed": job.seed,
+                        "params": {"benchmark": "clear_table", **job.settings.record()}}
+            with TrialLogger(path_inside(log_dir, name, "clear-table log"), metadata) as log:
                 record = clear_table(scene, planner, method, rounds, job.seed, job.layout, job.index, log)
         out.append(record.to_json())
     return out

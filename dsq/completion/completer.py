@@ -31,11 +31,13 @@ CHUNK = 65_536
 @dataclass
 class ShapeCompletion:
     """The completion of one cloud (module docstring): ``frame`` the view frame, ``code`` (1, C)
-    the network's shape code, ``free`` the view's free space, ``table`` the support plane or None."""
+    the network's shape code, ``inputs`` (1, n, 3) the network's input points (view frame),
+    ``free`` the view's free space, ``table`` the support plane or None."""
 
     net: CompletionNet
     frame: ViewFrame
     code: torch.Tensor
+    inputs: torch.Tensor
     free: FreeSpace
     table: TablePlane | None = None
 
@@ -46,9 +48,11 @@ class ShapeCompletion:
         inside = np.all((local > DOMAIN[0]) & (local < DOMAIN[1]), axis=1)
         out = np.zeros(len(local))
         queries = torch.from_numpy(local[inside].astype(np.float32))
+        table_code = torch.from_numpy(self.frame.table_code)[None]
         with torch.no_grad():
-            out[inside] = np.concatenate([torch.sigmoid(self.net.decode(self.code, queries[None, i:i + CHUNK]))[0].numpy()
-                                          for i in range(0, len(queries), CHUNK)] or [np.zeros(0)])
+            out[inside] = np.concatenate(
+                [torch.sigmoid(self.net.decode(self.code, queries[None, i:i + CHUNK], self.inputs, table_code))[0].numpy()
+                 for i in range(0, len(queries), CHUNK)] or [np.zeros(0)])
         return out
 
     def occupancy(self, points: np.ndarray) -> np.ndarray:
@@ -106,4 +110,4 @@ class Completer:
         local = torch.from_numpy(frame.to_frame(points[pick]).astype(np.float32))[None]
         with torch.no_grad():
             code = self.net.encode(local, torch.from_numpy(frame.table_code)[None])
-        return ShapeCompletion(self.net, frame, code, FreeSpace(points, viewpoint, frame.rotation), table)
+        return ShapeCompletion(self.net, frame, code, local, FreeSpace(points, viewpoint, frame.rotation), table)

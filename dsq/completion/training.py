@@ -26,7 +26,7 @@ import torch
 from dsq import params_schema
 from dsq.completion.data import CompletionSet, build_set, split_sources, training_sources
 from dsq.completion.net import CompletionNet
-from dsq.config import validate
+from dsq.config import ParamError, validate
 from dsq.render.settings import RenderSettings
 from dsq.seeding import rng_for
 
@@ -51,6 +51,7 @@ class TrainCompleteSettings:
     code: int
     width: int
     blocks: int
+    local_k: int
     workers: int
     seed: int = params_schema.from_key(params_schema.SEED.key)
 
@@ -58,12 +59,15 @@ class TrainCompleteSettings:
     def from_params(cls, params: dict[str, Any]) -> "TrainCompleteSettings":
         """Validate the stage's fields and build the settings (one-line ParamError if not)."""
         validate(params, params_schema.TRAIN_COMPLETE)
-        return params_schema.build_settings(cls, params, "train_complete")
+        settings = params_schema.build_settings(cls, params, "train_complete")
+        if settings.local_k > settings.points:
+            raise ParamError(f"train_complete.local_k {settings.local_k} exceeds train_complete.points {settings.points}")
+        return settings
 
     def network(self) -> dict[str, int]:
         """The network's description (the model file's config)."""
         return {"point_width": self.point_width, "code": self.code, "width": self.width, "blocks": self.blocks,
-                "input_points": self.points}
+                "local_k": self.local_k, "input_points": self.points}
 
     def identity(self) -> dict[str, Any]:
         return {f.name: getattr(self, f.name) for f in fields(self) if f.name != "workers"}
@@ -122,7 +126,7 @@ def run_train_complete_stage(params: dict[str, Any], objects_dir: Path | None, m
     data_seconds = time.perf_counter() - started
     configure_threads()
     seed_everything(s.seed)
-    net = CompletionNet(s.point_width, s.code, s.width, s.blocks)
+    net = CompletionNet(s.point_width, s.code, s.width, s.blocks, s.local_k)
     optimiser = torch.optim.Adam(net.parameters(), lr=s.lr)
     t, v = _tensors(train), _tensors(val)
 

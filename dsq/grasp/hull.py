@@ -259,7 +259,7 @@ class HullGeometry(PlannerGeometry):
     def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
         """(c,) bool: the hand meets the hull (:class:`ConvexCollider`, exact)."""
         assert self.polytope is not None  # there are candidates only when there is a hull
-        return ConvexCollider(self.polytope, hand).collisions(poses, openings)
+        return self.cached_collider(hand, lambda: ConvexCollider(self.polytope, hand)).collisions(poses, openings)
 
 
 def plan_hull_grasps(

@@ -294,7 +294,8 @@ class BoxGeometry(PlannerGeometry):
     def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
         """(c,) bool: the hand meets the box (:class:`dsq.grasp.hull.ConvexCollider`, exact)."""
         assert self.box is not None  # there are candidates only when there is a box
-        return ConvexCollider(self.box.polytope(), hand).collisions(poses, openings)
+        box = self.box
+        return self.cached_collider(hand, lambda: ConvexCollider(box.polytope(), hand)).collisions(poses, openings)
 
 
 def plan_obb_grasps(

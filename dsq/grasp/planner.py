@@ -14,7 +14,8 @@ Every planner supplies only its object geometry, a :class:`PlannerGeometry`:
 3. the first pass, walking the candidates best first in chunks (:func:`first_passing`): the
    exact table test (:func:`dsq.grasp.hand.table_collisions`) and then the geometry's cheap,
    vectorised ``cheap_collisions``, until ``max_checked`` candidates pass;
-4. the geometry's ``exact_collisions`` (fcl) on those;
+4. the geometry's ``exact_collisions`` (fcl) on those: all of them when ``max_grasps`` is
+   None, else best first in chunks until ``max_grasps`` are free (the same grasps, fewer tests);
 5. the best ``max_grasps`` of what is left (all when None), as :class:`Grasp` (best first).
 
 Score of a candidate with approach axis z (its pose's z), antipodal quality c and table
@@ -310,9 +311,19 @@ class PlannerGeometry(ABC):
         return np.zeros(len(poses), dtype=bool)
 
     def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
-        """(c,) bool: the hand touches the object; run once, on the at most ``max_checked``
-        candidates that passed the first pass. Default: none."""
+        """(c,) bool: the hand touches the object; run on candidates that passed the first pass,
+        in chunks (step 4), so a geometry builds its collider once (:meth:`cached_collider`).
+        Default: none."""
         return np.zeros(len(poses), dtype=bool)
+
+    def cached_collider(self, hand: PandaHand, build: Callable[[], Any]) -> Any:
+        """``build()``'s collider for ``hand``, built on the first call and kept (its fcl BVH
+        costs more than checking a chunk of candidates)."""
+        kept = self.__dict__.get("_collider")
+        if kept is None or kept[0] is not hand:
+            kept = (hand, build())
+            self.__dict__["_collider"] = kept
+        return kept[1]
 
     def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> MassProperties:
         """The object's estimated solid (:mod:`dsq.grasp.mass`), for the weight-aware rankings,
@@ -475,9 +486,13 @@ def plan(
         ok[ok] = ~geometry.cheap_collisions(hand, poses[ok], widths[ok], proposal.points)
         return ok
 
+    def collision_free(chunk: np.ndarray) -> np.ndarray:
+        return ~geometry.exact_collisions(hand, candidates.poses[chunk], openings[chunk])
+
     order = first_passing(rank(scores), passes, settings.max_checked)
-    if order.size:
-        order = order[~geometry.exact_collisions(hand, candidates.poses[order], openings[order])]
-    if settings.max_grasps is not None:
-        order = order[: settings.max_grasps]
+    if order.size and settings.max_grasps is None:
+        order = order[collision_free(order)]
+    elif order.size:
+        # The best max_grasps that are free: the same as testing all and cutting, in fewer tests.
+        order = first_passing(order, collision_free, settings.max_grasps)
     return grasps_from(candidates, openings, scores, order)

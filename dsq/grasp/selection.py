@@ -87,7 +87,8 @@ class UnionGeometry(PlannerGeometry):
 
     def exact_collisions(self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray) -> np.ndarray:
         """(c,) bool: fcl's hand/union test on the parts' meshes plus containment."""
-        return ObjectCollider(self.dsqs, hand, meshes=self.meshes).collisions(poses, openings)
+        return self.cached_collider(hand, lambda: ObjectCollider(self.dsqs, hand, meshes=self.meshes)).collisions(
+            poses, openings)
 
 
 def plan_grasps(

@@ -23,6 +23,7 @@ from dsq.config import validate
 from dsq.errors import DsqError
 from dsq.methods import OOD_TABLES, TABLE_TITLES, table_methods
 from dsq.methods import label as _label
+from dsq.report.clear_table_report import clear_table_section
 from dsq.report.grasp_report import grasp_section
 from dsq.report.ood import ood_section, ood_summary
 from dsq.report.thesis import load_thesis, thesis_mean, thesis_value
@@ -207,7 +208,8 @@ def _environment_section(ev: dict[str, Any], grasp: dict[str, Any]) -> str:
 def build_report(reports: Path, thesis_path: Path, params: dict[str, Any]) -> tuple[str, dict[str, Any]]:
     """The Markdown text of ``REPORT.md`` and the merged metrics, from the files under
     ``reports`` (``train/*_metrics.json``, ``eval/{metrics.json, primitives.csv,
-    objects.csv, free_pose.csv, tabletop.csv}``, ``grasp/{metrics.json, *.csv}``) and the thesis's figures."""
+    objects.csv, free_pose.csv, tabletop.csv}``, ``grasp/{metrics.json, *.csv}``,
+    ``clear_table/metrics.json``) and the thesis's figures."""
     validate(params, params_schema.REPORT)
     thesis = load_thesis(thesis_path)
     seg = _json(reports / "train" / "seg_metrics.json")
@@ -341,6 +343,10 @@ Training ran on {fit.get('device', '?')} ({ev['hardware']}).
                                      _csv(reports / "grasp" / "comparisons.csv"), thesis,
                                      _csv(reports / "grasp" / "sensitivity.csv"))
         metrics["grasp"] = grasp
+    if (reports / "clear_table" / "metrics.json").is_file():
+        clear = _json(reports / "clear_table" / "metrics.json")
+        text += "\n" + clear_table_section(clear)
+        metrics["clear_table"] = clear
     text += "\n" + _environment_section(ev, metrics.get("grasp", {}))
     return text, metrics
 

@@ -14,7 +14,7 @@ the hand open, close with the grip force until the fingers stall (the trial's st
 :func:`dsq.sim.motion.close_gripper`), then the lift, a :data:`HOLD_TIME` s hold and the
 trial's lift check, the rest of the path (rise, carry to over the bin), a hold and the
 trial's carry check. "Held" is the trial's test: both fingers touch the object, or it
-moved less than :data:`HELD_DRIFT` in the hand since the close; and the object stands at
+moved less than :data:`dsq.sim.motion.HELD_DRIFT` in the hand since the close; and the object stands at
 least half the lift above where it was at the close.
 
 **The bodies.**
@@ -108,7 +108,6 @@ from dsq.sim.physics import TrialPhysics
 __all__ = [
     "BulletObject",
     "CLOSING_SPEED",
-    "HELD_DRIFT",
     "HOLD_TIME",
     "HULL_MARGIN",
     "ReplayOutcome",
@@ -160,9 +159,6 @@ GEAR_FORCE = 1000.0
 #: A Bullet contact point counts as touching within this distance (m): Bullet keeps manifold
 #: points up to its 2 cm breaking threshold, while a squeezed pad sits about 0.01 mm deep.
 CONTACT_DISTANCE = 5e-4
-#: How far (m) the object may move in the hand and still count as held (the trial's
-#: :data:`dsq.trials.trial.HELD_DRIFT`).
-HELD_DRIFT = 0.02
 #: MuJoCo's default geom friction (sliding, torsional m, rolling m), which the palm keeps.
 MUJOCO_DEFAULT_FRICTION = (1.0, 0.005, 0.0001)
 
@@ -678,7 +674,7 @@ def replay_grasp(
             now = np.linalg.inv(hand.grip_pose()) @ obj.pose()
             drift = float(np.linalg.norm(now[:3, 3] - in_hand[:3, 3]))
             rise = float(obj.pose()[2, 3]) - z0
-            held = (hand.touches(obj.body) or drift < HELD_DRIFT) and rise >= 0.5 * lift
+            held = (hand.touches(obj.body) or drift < motion.HELD_DRIFT) and rise >= 0.5 * lift
             return held, rise, drift
 
         def follow(poses: Sequence[np.ndarray], seconds: Sequence[float], start: np.ndarray) -> None:

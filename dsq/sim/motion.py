@@ -54,6 +54,9 @@ from dsq.sim import limits, panda
 #: Closing speed (m/s of pad separation) of the width target: half the Franka Hand's 0.1 m/s
 #: maximum (libfranka ``Gripper::grasp`` speed limit), the speed the servo's gains were sized for.
 CLOSING_SPEED = 0.05
+#: How far (m) the object may move in the hand since the close and still count as held: one
+#: home for the trial's verdict, the clutter rounds' and the Bullet replay's.
+HELD_DRIFT = 0.02
 #: Called after every physics step (e.g. to record joint states); None: nothing.
 Observer = Optional[Callable[[mujoco.MjData], None]]
 

@@ -100,8 +100,6 @@ def trial_scene_config(density: float = 500.0, mass: float | None = None,
 WAYPOINT_SPACING = 0.02
 #: Largest step (m) between the waypoints of the carry, in free space above the table.
 CARRY_SPACING = 0.08
-#: How far (m) the object may move in the hand and still count as held.
-HELD_DRIFT = 0.02
 #: Standard deviation (rad/s) of the spin that tests a resting pose for stability.
 KICK_SPIN = 0.5
 
@@ -133,7 +131,7 @@ class TrialSettings:
 class TrialResult:
     """Outcome of one trial: ``success``, ``failure_stage`` (None on success), timings
     (``plan_ms``: grasp planning; ``estimate_ms``: shape estimation; ``wall_s``: the whole
-    trial), candidate count, the chosen grasp (§6 JSON) and the estimate (world frame)."""
+    trial), the count of planned grasps (at most ``max_attempts``), the chosen grasp (§6 JSON) and the estimate (world frame)."""
 
     success: bool
     failure_stage: str | None
@@ -178,11 +176,17 @@ def placement(rng: np.random.Generator, settings: TrialSettings, mesh_vertices: 
 
 
 class Recorder:
-    """Samples joint states and the object pose at ``rate`` Hz of simulated time into the
-    trial log (or nowhere when ``log`` is None)."""
+    """Samples joint states and an object pose at ``rate`` Hz of simulated time into the
+    trial log (or nowhere when ``log`` is None).
 
-    def __init__(self, scene: Scene, log: Any, rate: float) -> None:
+    ``scene``: anything with the MuJoCo ``model`` (a trial's :class:`~dsq.sim.scene.Scene`, a
+    clutter scene); ``pose``: what is recorded as the object pose, a function returning the
+    pose (4, 4) of the moment or None for no pose at this sample (default: the trial object's
+    pose, every sample). The clutter rounds set :attr:`pose` to the object in the hand."""
+
+    def __init__(self, scene: Any, log: Any, rate: float, pose: Callable[[], np.ndarray | None] | None = None) -> None:
         self.scene, self.log = scene, log
+        self.pose: Callable[[], np.ndarray | None] = pose if pose is not None else (lambda: object_pose(scene))
         self.every = max(1, int(round(1.0 / (rate * scene.model.opt.timestep))))
         self.count = 0
 
@@ -192,7 +196,9 @@ class Recorder:
             return
         m = self.scene.model
         self.log.joint_state(data.time, data.qpos[panda.arm_qpos_indices(m)], panda.gripper_width(m, data))
-        self.log.object_pose(data.time, object_pose(self.scene))
+        pose = self.pose()
+        if pose is not None:
+            self.log.object_pose(data.time, pose)
 
 
 def _shifted(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
@@ -202,7 +208,7 @@ def _shifted(pose: np.ndarray, offset: np.ndarray) -> np.ndarray:
 
 
 @dataclass
-class _Plan:
+class Plan:
     """A reachable grasp: its pose (as executed) and the IK waypoints (each (7,)) of every move."""
 
     grasp: Grasp
@@ -230,7 +236,7 @@ def carry_height(grasp_z: float, scene_config: SceneConfig, settings: TrialSetti
     return max(table + settings.carry_height, grasp_z + scene_config.bin_height + RELEASE_CLEARANCE)
 
 
-def _reachable(scene: Scene, grasps: Sequence[Grasp], settings: TrialSettings) -> _Plan | None:
+def reachable(scene: Scene, grasps: Sequence[Grasp], settings: TrialSettings) -> Plan | None:
     """The first grasp (either way round about its approach axis) whose pre-grasp pose and
     straight-line approach, lift, rise and carry all have IK solutions; each solve is seeded by
     the previous one so the motions between them are short."""
@@ -266,12 +272,12 @@ def _reachable(scene: Scene, grasps: Sequence[Grasp], settings: TrialSettings) -
             across = straight_line_path(model, risen, over_bin, (rise or lift)[-1], CARRY_SPACING, base)
             if across is None:
                 continue
-            return _Plan(grasp, pose, first.q, approach, lift, rise + across)
+            return Plan(grasp, pose, first.q, approach, lift, rise + across)
     return None
 
 
-def _release_configuration(model: mujoco.MjModel, data: mujoco.MjData, plan: _Plan, shape: np.ndarray,
-                           cfg: SceneConfig) -> np.ndarray:
+def release_configuration(model: mujoco.MjModel, data: mujoco.MjData, plan: Plan, shape: np.ndarray,
+                          cfg: SceneConfig) -> np.ndarray:
     """Arm configuration (7,) that opens the hand over the bin (:func:`release_grip_pose`),
     from the robot's own state (``model``, ``data``: the hand's pose), the executed grasp
     and the known ``shape`` (m, 3) alone, never the object's simulated pose; the planned
@@ -384,7 +390,7 @@ def run_trial(
         event("plan", "no grasp found")
         return outcome.result(scene.data.time, False, "no_grasp")
 
-    plan = _reachable(scene, grasps, settings)
+    plan = reachable(scene, grasps, settings)
     # As executed (turned half a turn when that one was reachable), with the fingers' opening.
     chosen = None if plan is None else {**plan.grasp.to_json(), "pose": plan.pose.tolist(),
                                         "opening": float(plan.grasp.opening)}
@@ -444,7 +450,8 @@ def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], sett
         outcome.log.primitives(t, dsqs)
 
     began = time.perf_counter()
-    planner = PlannerSettings(samples=settings.grasp_samples, ranking=settings.ranking)
+    # The trial tries at most max_attempts grasps: the planner stops looking once it has them.
+    planner = PlannerSettings(samples=settings.grasp_samples, ranking=settings.ranking, max_grasps=settings.max_attempts)
     if method in POINT_PLANNERS:
         grasps = POINT_PLANNERS[method](points, view.table_point, view.table_normal, rng, viewpoint=view.viewpoint,
                                         settings=planner) if len(points) else []
@@ -454,7 +461,7 @@ def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], sett
     return view, grasps
 
 
-def _execute(scene: Scene, plan: "_Plan", view: _View, dsqs: list[DSQ], mesh_vertices: np.ndarray,
+def _execute(scene: Scene, plan: "Plan", view: _View, dsqs: list[DSQ], mesh_vertices: np.ndarray,
              settings: TrialSettings, recorder: "Recorder", event: Callable[[str, str], None]
              ) -> tuple[bool, str | None]:
     """Approach, close, lift, carry and release; the success and the failure stage (None on
@@ -479,7 +486,7 @@ def _execute(scene: Scene, plan: "_Plan", view: _View, dsqs: list[DSQ], mesh_ver
         # Held: both fingers touch it, or it has not moved in the hand (a single contact
         # point can flicker out for a step while the object is carried).
         drift = float(np.linalg.norm(_in_hand(scene)[:3, 3] - in_hand[:3, 3]))
-        return motion.held_by_both_fingers(model, data, body) or drift < HELD_DRIFT
+        return motion.held_by_both_fingers(model, data, body) or drift < motion.HELD_DRIFT
 
     motion.follow_path(model, data, plan.lift_path, 1.0, 0.2, recorder)
     lifted = object_pose(scene)[2, 3] - z0
@@ -492,7 +499,7 @@ def _execute(scene: Scene, plan: "_Plan", view: _View, dsqs: list[DSQ], mesh_ver
         return False, "dropped_in_transit"
     # Down into the bin from above it: a short move, so the hand stays clear of the walls.
     shape = known_shape(dsqs, view.points, view.table_point, view.table_normal)
-    motion.move_arm(model, data, _release_configuration(model, data, plan, shape, scene.config), 0.8, 0.2, recorder)
+    motion.move_arm(model, data, release_configuration(model, data, plan, shape, scene.config), 0.8, 0.2, recorder)
     motion.set_gripper(model, data, panda.MAX_WIDTH, 0.4, recorder)
     motion.hold(model, data, 1.0, recorder)
     success = _in_bin(scene, mesh_vertices)
