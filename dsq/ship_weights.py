@@ -61,7 +61,8 @@ def completion_card(complete: dict, ev: dict | None) -> str:
   views), free pose and on the table (docs/completion.md). `random_urdfs` 000–099 and the household
   meshes are evaluation's and never enter training.
 - **Network.** {cc['input_points']} points and their table shadows, encoder {cc['point_width']} / code {cc['code']},
-  decoder {cc['blocks']} blocks of {cc['width']}; trained {cm['train_seconds']:.0f} s (data {cm['data_seconds']:.0f} s).
+  decoder {cc['blocks']} blocks of {cc['width']} reading each query's distances to its
+  {cc.get('local_k', 0)} nearest visible points; trained {cm['train_seconds']:.0f} s (data {cm['data_seconds']:.0f} s).
 - **Validation** (held-out meshes): occupancy IoU at the queries **{cm['val_iou']:.3f}**, accuracy
   {cm['val_accuracy']:.3f}.{ood}
 """
