@@ -135,6 +135,11 @@ grasp:
   # mass's lever, per-part sample floors) or torque_only; chosen by benchmarks/grasp_ranking.py
   # on instances and placements of another seed than the stage's.
   ranking: weight_aware
+  # How far (mm) a grasp may back off along its approach when its fingertips would reach into
+  # the table, the contacts still on the finger pads (docs/grasping.md, "Standoff"): a quarter
+  # of the 17.5 mm pad; 0 is the thesis's planner. Chosen by benchmarks/grasp_ranking.py
+  # (--standoffs) on instances and placements of another seed than the stage's.
+  standoff_mm: 4.375
   # Trial sets of meshes no one here made: {builtin: household} (shipped with pybullet_data)
   # or your own, {folder: path/to/meshes, scale: 0.001} (OBJ/STL/PLY).
   mesh_sets: [{builtin: household}]

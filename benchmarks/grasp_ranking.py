@@ -1,10 +1,12 @@
-"""How the trials' success depends on the planners' ranking (dsq/grasp/planner.py): today's
-top-down one against the weight-aware one and its torque-only ablation, run on the stage's
-code path. An ablation to choose the default by, on objects other than the test objects (the
-trials' ranking is the ``grasp.ranking`` param).
+"""How the trials' success depends on the planners' ranking and standoff (dsq/grasp/planner.py):
+the top-down ranking against the weight-aware one and its torque-only ablation, and backing off
+from the table or not, run on the stage's code path. An ablation to choose the defaults by, on
+instances and placements other than the test ones (the trials' are the ``grasp.ranking`` and
+``grasp.standoff_mm`` params).
 
     python -m benchmarks.grasp_ranking [--params params.yaml] [--methods gt,dsqnet_vis]
                                        [--rankings top_down,weight_aware,torque_only]
+                                       [--standoffs 0,4.375]
                                        [--objects bottle,hammer,...] [--trials 3] [--seed N]
                                        [--mesh-folder DIR [--mesh-scale S]] [--models data/models]
                                        [--workers 2]
@@ -12,11 +14,13 @@ trials' ranking is the ``grasp.ranking`` param).
 Runs ``--trials`` trials of every ``--objects`` object (Table 4.3 names; the stage's YCB-sized
 instances drawn from ``--seed``, default the params' seed, so another seed gives other
 instances and placements) and of every mesh in ``--mesh-folder`` (no true parts: no ``gt``),
-for each method under each ranking. The ranking reaches the planners as the stage's
-does, through ``GraspSettings.ranking`` (the ``grasp.ranking`` param); the same placements meet every ranking, so the rankings are compared
-pairwise by placement (McNemar's exact test against the first ranking). Prints per ranking and
-method the success count, the failure stages, the p-value, the median planning time, and the
-hardware; nothing is written but a temporary log folder.
+for each method under each ranking and each standoff (mm; default the params' own). Both reach
+the planners as the stage's do, through ``GraspSettings.ranking`` and
+``GraspSettings.standoff_mm``; the same placements meet every variant, so the variants are
+compared pairwise by placement (McNemar's exact test against the first one). Prints per variant
+(``ranking``, or ``ranking@standoff`` with several standoffs) and method the success count,
+the failure stages, the p-value, the median planning time, and the hardware; nothing is
+written but a temporary log folder.
 """
 
 from __future__ import annotations
@@ -31,7 +35,7 @@ from pathlib import Path
 import numpy as np
 import yaml
 
-from dsq.grasp.planner import RANKINGS
+from dsq.grasp.planner import MAX_STANDOFF, RANKINGS
 from dsq.hardware import describe
 from dsq.trials.grasp_stage import GraspSettings, run_jobs, trial_jobs
 from dsq.trials.trial import FAILURE_STAGES
@@ -40,11 +44,16 @@ from dsq.trials.trial_stats import paired_comparison
 from dsq.workers import Backend
 
 
-def ranked(settings: GraspSettings, ranking: str) -> GraspSettings:
-    """``settings`` with the trials' ``ranking`` (one of :data:`dsq.grasp.planner.RANKINGS`)."""
+def ranked(settings: GraspSettings, ranking: str, standoff_mm: float | None = None) -> GraspSettings:
+    """``settings`` with the trials' ``ranking`` (one of :data:`dsq.grasp.planner.RANKINGS`)
+    and ``standoff_mm`` (None: the settings' own)."""
     if ranking not in RANKINGS:
         raise SystemExit(f"unknown ranking {ranking!r}; known: {', '.join(RANKINGS)}")
-    return dataclasses.replace(settings, ranking=ranking)
+    if standoff_mm is None:
+        return dataclasses.replace(settings, ranking=ranking)
+    if not 0.0 <= standoff_mm <= 1000 * 2 * MAX_STANDOFF:
+        raise SystemExit(f"standoff {standoff_mm} mm outside [0, {2000 * MAX_STANDOFF:.2f}] mm")
+    return dataclasses.replace(settings, ranking=ranking, standoff_mm=standoff_mm)
 
 
 def summary(rows: list[dict], rankings: list[str], methods: list[str]) -> dict:
@@ -80,6 +89,8 @@ def main() -> None:
     parser.add_argument("--methods", default="gt,dsqnet_vis", help="comma-separated (default gt,dsqnet_vis)")
     parser.add_argument("--rankings", default=",".join(RANKINGS), help=f"comma-separated, the first is the base "
                         f"of the comparisons (default {','.join(RANKINGS)})")
+    parser.add_argument("--standoffs", default="", help="comma-separated standoffs (mm) crossed with the rankings "
+                        "(default: the params' grasp.standoff_mm)")
     parser.add_argument("--objects", default=",".join(THESIS_OBJECTS), help="comma-separated Table 4.3 objects "
                         "('' for none)")
     parser.add_argument("--trials", type=int, default=3, help="trials per object, method and ranking (default 3)")
@@ -93,7 +104,10 @@ def main() -> None:
     params = yaml.safe_load(args.params.read_text())
     seed = int(params["seed"] if args.seed is None else args.seed)
     params = {**params, "seed": seed, "grasp": {**params["grasp"], "workers": args.workers}}
-    methods, rankings = args.methods.split(","), args.rankings.split(",")
+    methods = args.methods.split(",")
+    standoffs = [float(v) for v in args.standoffs.split(",") if v] or [None]
+    variants = {(r if len(standoffs) == 1 else f"{r}@{v:g}mm"): (r, v)
+                for r in args.rankings.split(",") for v in standoffs}
     names = [n for n in args.objects.split(",") if n]
     objects = list(thesis_instances(names, seed, params["grasp"]["instances_per_object"])) if names else []
     if args.mesh_folder is not None:
@@ -103,16 +117,16 @@ def main() -> None:
     rows: list[dict] = []
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as logs:
-        for ranking in rankings:
-            settings = ranked(base, ranking)
-            folder = Path(logs) / ranking
+        for k, (name, (ranking, standoff)) in enumerate(variants.items()):
+            settings = ranked(base, ranking, standoff)
+            folder = Path(logs) / str(k)
             folder.mkdir()
-            jobs = [dataclasses.replace(j, trial_id=f"{ranking}|{j.trial_id}")
+            jobs = [dataclasses.replace(j, trial_id=f"{name}|{j.trial_id}")
                     for j in trial_jobs(objects, methods, args.trials, seed, folder)]
             for row in run_jobs(jobs, settings, backend, args.models):
-                rows.append({**row, "ranking": ranking})
+                rows.append({**row, "ranking": name})
     report = {"trials": len(rows), "seconds": round(time.perf_counter() - started, 1), "seed": seed,
-              "objects": sorted({f"{o.set}/{o.name}" for o in objects}), "rankings": summary(rows, rankings, methods),
+              "objects": sorted({f"{o.set}/{o.name}" for o in objects}), "rankings": summary(rows, list(variants), methods),
               "hardware": describe()}
     print(json.dumps(report, indent=2))
 

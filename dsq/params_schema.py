@@ -221,6 +221,9 @@ GRASP: list[Field] = [
     Field("grasp.log_rate", "float", 1.0, 500.0),
     # The planners' ranking in the trials: top_down (the thesis's) or the weight-aware ones.
     Field("grasp.ranking", "str", choices=("top_down", "weight_aware", "torque_only")),
+    # How far (mm) a grasp may back off along its approach to clear the table, the contacts
+    # still on the finger pad (dsq.grasp.planner.back_off; 0: not at all).
+    Field("grasp.standoff_mm", "float", 0.0, 8.75),
     # The trials' cameras render like stage render (dvc.yaml: params render): checked at start
     # here too, not only once the trial workers build their RenderSettings.
     *RENDER[1:],
@@ -289,6 +292,7 @@ OPTIONAL_KEYS: tuple[str, ...] = (
     "train_fit.shape_weight",
     "evaluate.external.meshes",
     "grasp.ranking",  # the planners' ranking in the trials (dsq.grasp.planner.RANKINGS)
+    "grasp.standoff_mm",  # the planners' standoff from the table in the trials (dsq.grasp.planner.back_off)
     # The physics sweep of the grasp stage (dsq.trials.sensitivity checks the values).
     "grasp.sensitivity.methods",
     "grasp.sensitivity.trials_per_object",

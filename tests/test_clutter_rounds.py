@@ -137,9 +137,9 @@ def test_scene_draws_are_seeded_and_the_figures_pair_the_same_scenes() -> None:
 def test_the_obstacle_wrapper_keeps_its_base_geometry_for_every_ranking() -> None:
     from dsq.clutter.planning import ObstacleGeometry
     from dsq.grasp.hand import load_panda_hand
+    from dsq.grasp.hand_points import points_in_hand
     from dsq.grasp.hull import HullGeometry
     from dsq.grasp.planner import RANKINGS, PlannerSettings, plan
-    from dsq.scene.obstacles import points_in_hand
 
     rng = rng_for(0, "test-obstacles")
     box = rng.uniform([-0.02, -0.025, 0.0], [0.02, 0.025, 0.08], size=(800, 3))  # a 4 x 5 x 8 cm block's volume

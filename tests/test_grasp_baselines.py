@@ -12,8 +12,8 @@ import pytest
 from dsq.grasp import hull, obb
 from dsq.grasp.antipodal import MAX_ANGLE, pair_grasps
 from dsq.grasp.hand import TABLE_MARGIN, grasp_openings, load_panda_hand, table_collisions
+from dsq.grasp.hand_points import points_in_hand
 from dsq.grasp.planner import Grasp, PlannerSettings
-from dsq.grasp.raw import points_in_hand
 
 UP = np.array([0.0, 0.0, 1.0])
 TABLE = np.zeros(3)

@@ -38,6 +38,7 @@ def test_defaults_are_the_planners_constants() -> None:
     assert settings.rotations == ROTATIONS == 12
     assert (settings.max_angle, settings.min_width, settings.max_width) == (MAX_ANGLE, MIN_WIDTH, MAX_WIDTH)
     assert (settings.clearance, settings.table_margin, settings.tie_weight) == (CLEARANCE, TABLE_MARGIN, TIE_WEIGHT)
+    assert settings.standoff == 0.0  # the thesis's planner; the trials take grasp.standoff_mm
     assert (settings.ranking, settings.part_floor, settings.sample_floor) == ("top_down", None, 0.0)
     with pytest.raises(dataclasses.FrozenInstanceError):
         settings.samples = 10  # type: ignore[misc]
@@ -295,3 +296,88 @@ def test_the_default_hand_is_the_panda(cloud: np.ndarray) -> None:
     b = hull.plan_hull_grasps(cloud, np.zeros(3), UP, np.random.default_rng(3),
                               settings=PlannerSettings(max_grasps=5), hand=hand)
     assert [g.pose.tobytes() for g in a] == [g.pose.tobytes() for g in b]
+
+
+# --- standoff from the table ----------------------------------------------------------------
+
+
+def _top_down_at(heights: list[float]) -> GraspCandidates:
+    """Top-down candidates (contacts 3 cm apart along x) with gripper origins at ``heights``."""
+    g = len(heights)
+    poses = np.stack([rigid(TOP_DOWN, [0.3 * i, 0.0, z]) for i, z in enumerate(heights)])
+    contacts = np.stack([[[0.3 * i - 0.015, 0.0, z], [0.3 * i + 0.015, 0.0, z]] for i, z in enumerate(heights)])
+    return GraspCandidates(poses, np.full(g, 0.03), np.ones(g), contacts, np.arange(g))
+
+
+def test_back_off_lifts_by_the_least_that_clears_the_table() -> None:
+    from dsq.grasp.hand import lowest_heights, table_collisions
+    from dsq.grasp.planner import MAX_STANDOFF, back_off
+
+    hand = load_panda_hand()
+    table = np.zeros(3)
+    openings = np.full(3, 0.035)
+    alone = lowest_heights(hand, _top_down_at([0.1]).poses, openings[:1], table, UP)[0] - 0.1  # fingertip below origin
+    # origin 2 mm too low; 10 mm too low (beyond the standoff); high enough already
+    heights = [TABLE_MARGIN - alone - 0.002, TABLE_MARGIN - alone - 0.010, 0.05]
+    candidates = _top_down_at(heights)
+    assert table_collisions(hand, candidates.poses, openings, table, UP).tolist() == [True, True, False]
+    moved = back_off(candidates, openings, hand, table, UP, TABLE_MARGIN, MAX_STANDOFF)
+    assert table_collisions(hand, moved.poses, openings, table, UP).tolist() == [False, True, False]
+    np.testing.assert_allclose(moved.poses[0, :3, 3] - candidates.poses[0, :3, 3], [0.0, 0.0, 0.002], atol=1e-8)
+    np.testing.assert_array_equal(moved.poses[1:], candidates.poses[1:])
+    np.testing.assert_array_equal(moved.contacts, candidates.contacts)  # the same contacts, nearer the fingertips
+    np.testing.assert_allclose(lowest_heights(hand, moved.poses[:1], openings[:1], table, UP), TABLE_MARGIN, atol=1e-8)
+    assert back_off(candidates, openings, hand, table, UP, TABLE_MARGIN, 0.0) is candidates
+
+
+def test_back_off_along_a_tilted_approach_and_never_for_a_level_one() -> None:
+    from dsq.grasp.hand import lowest_heights
+    from dsq.grasp.planner import back_off
+
+    hand = load_panda_hand()
+    tilt = math.radians(40.0)
+    turn = np.array([[1.0, 0.0, 0.0], [0.0, math.cos(tilt), -math.sin(tilt)], [0.0, math.sin(tilt), math.cos(tilt)]])
+    level = np.column_stack([[0.0, 0.0, 1.0], [1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])  # approach along +y
+    poses = np.stack([rigid(turn @ TOP_DOWN, [0.0, 0.0, 0.0]), rigid(level, [0.5, 0.0, 0.0])])
+    openings = np.full(2, 0.035)
+    low = lowest_heights(hand, poses, openings, np.zeros(3), UP)
+    table = np.array([0.0, 0.0, low[0] - TABLE_MARGIN + 0.001])  # the tilted hand 1 mm too low
+    candidates = GraspCandidates(poses, np.full(2, 0.03), np.ones(2), np.zeros((2, 2, 3)), np.arange(2))
+    moved = back_off(candidates, openings, hand, table, UP, TABLE_MARGIN, 0.004)
+    shift = candidates.poses[0, :3, 3] - moved.poses[0, :3, 3]
+    np.testing.assert_allclose(np.linalg.norm(shift), 0.001 / math.cos(tilt), rtol=1e-6)  # along the approach
+    np.testing.assert_allclose(shift / np.linalg.norm(shift), poses[0, :3, 2], atol=1e-9)
+    np.testing.assert_array_equal(moved.poses[1], candidates.poses[1])
+
+
+def test_a_flat_block_is_grasped_with_a_standoff() -> None:
+    """SDSFN's estimate of a Jenga block lying flat in the household trials: 26 × 17 × 74 mm,
+    its cross-section rounded (e2 0.8), so that its antipodal contacts across the 26 mm sit
+    near mid-height, 8.5 mm up, where the fingertips reach into the table. Backing off up to
+    the standoff grasps it, with the contacts still on the pads."""
+    from dsq.grasp.hand import lowest_heights
+    from dsq.grasp.planner import MAX_STANDOFF
+    from dsq.shape.primitive import DSQ
+
+    lying = np.column_stack([[1.0, 0.0, 0.0], [0.0, 0.0, 1.0], [0.0, -1.0, 0.0]])  # its long z axis along y
+    block = DSQ.from_named(pose=rigid(lying, [0.0, 0.0, 0.0085]), a1=0.013, a2=0.0085, a3=0.037, e1=0.3, e2=0.8)
+
+    def grasps(standoff: float) -> list:
+        settings = PlannerSettings(max_grasps=12, standoff=standoff, ranking="weight_aware")
+        return selection.plan_grasps([block], np.zeros(3), UP, np.random.default_rng(0), settings=settings)
+
+    without, withit = grasps(0.0), grasps(MAX_STANDOFF)
+    assert len(without) <= 2 and len(withit) == 12
+    hand = load_panda_hand()
+    poses = np.stack([g.pose for g in withit])
+    assert np.all(lowest_heights(hand, poses, np.array([g.opening for g in withit]), np.zeros(3), UP) >= TABLE_MARGIN)
+    for grasp in withit:  # the contacts' midpoint lies at most the standoff ahead of the pads' middle
+        ahead = (grasp.contacts.mean(axis=0) - grasp.pose[:3, 3]) @ grasp.pose[:3, 2]
+        assert -1e-9 <= ahead <= MAX_STANDOFF + 1e-9
+
+
+def test_standoff_is_checked() -> None:
+    with pytest.raises(ValueError, match="standoff must be in"):
+        PlannerSettings(standoff=-0.001)
+    with pytest.raises(ValueError, match="standoff must be in"):
+        PlannerSettings(standoff=0.02)

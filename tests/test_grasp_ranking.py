@@ -268,3 +268,22 @@ def test_the_params_offer_exactly_the_planners_rankings() -> None:
     from dsq.params_schema import GRASP
 
     assert next(f for f in GRASP if f.key == "grasp.ranking").choices == RANKINGS
+
+
+def test_the_standoff_param_reaches_the_trials_in_metres() -> None:
+    from pathlib import Path
+
+    import yaml
+
+    from dsq.grasp.planner import MAX_STANDOFF
+    from dsq.params_schema import GRASP
+    from dsq.trials.grasp_stage import GraspSettings
+
+    field = next(f for f in GRASP if f.key == "grasp.standoff_mm")
+    assert field.hi == pytest.approx(2000 * MAX_STANDOFF)  # the contacts anywhere on the pad
+    params = yaml.safe_load((Path(__file__).resolve().parents[1] / "params.yaml").read_text(encoding="utf-8"))
+    settings = GraspSettings.from_params(params)
+    assert settings.standoff_mm == params["grasp"]["standoff_mm"] == pytest.approx(1000 * MAX_STANDOFF)
+    assert settings.trial(0.1).standoff == pytest.approx(MAX_STANDOFF)
+    older = {**params, "grasp": {k: v for k, v in params["grasp"].items() if k != "standoff_mm"}}
+    assert GraspSettings.from_params(older).trial(0.1).standoff == 0.0  # a file without it keeps its meaning

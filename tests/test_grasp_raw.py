@@ -9,8 +9,9 @@ import numpy as np
 import pytest
 
 from dsq.grasp import raw
-from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, pair_grasps
-from dsq.grasp.hand import certain_collisions, grasp_openings, load_panda_hand, table_collisions
+from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH
+from dsq.grasp.hand import load_panda_hand, table_collisions
+from dsq.grasp.hand_points import points_in_hand
 from dsq.grasp.planner import PlannerSettings
 from dsq.shape.primitive import DSQ
 from dsq.sim import perception, scene
@@ -90,30 +91,6 @@ def test_observed_pairs_match_the_naive_reference() -> None:
     np.testing.assert_allclose(pairs.widths, np.linalg.norm(pairs.second - pairs.first, axis=1))
 
 
-def test_points_in_hand_is_exact_and_contains_the_inscribed_box_test(full_box: np.ndarray) -> None:
-    hand = load_panda_hand()
-    rng = np.random.default_rng(3)
-    normals = raw.estimate_normals(full_box)
-    samples = rng.choice(len(full_box), 40, replace=False)
-    candidates = pair_grasps(raw.observed_pairs(full_box, normals, samples))
-    openings = grasp_openings(candidates.widths, hand)
-    hit = raw.points_in_hand(hand, candidates.poses, openings, full_box, tolerance=0.0)
-    certain = certain_collisions(hand, candidates.poses, openings, full_box)
-    assert certain.any() and (~hit).any()
-    assert np.all(hit[certain])  # the inscribed boxes are inside the hulls
-    # naive reference: every point against every link's face planes
-    transforms = hand.link_transforms(candidates.poses, openings)
-    expected = np.zeros(len(hit), dtype=bool)
-    for i, mesh in enumerate(hand.links):
-        normals_f, origins = mesh.face_normals, mesh.triangles[:, 0]
-        for g in range(len(hit)):
-            local = (full_box - transforms[g, i, :3, 3]) @ transforms[g, i, :3, :3]
-            offsets = np.einsum("fi,fi->f", normals_f, origins)
-            inside = np.all(local @ normals_f.T <= offsets, axis=1)
-            expected[g] |= bool(inside.any())
-    np.testing.assert_array_equal(hit, expected)
-
-
 def test_a_fully_seen_box_is_grasped_across_opposite_faces(full_box: np.ndarray) -> None:
     grasps = raw.plan_raw_grasps(full_box, TABLE, UP, np.random.default_rng(0))
     assert len(grasps) > 20
@@ -121,7 +98,7 @@ def test_a_fully_seen_box_is_grasped_across_opposite_faces(full_box: np.ndarray)
     poses = np.stack([g.pose for g in grasps])
     openings = np.array([g.opening for g in grasps])
     assert not table_collisions(hand, poses, openings, TABLE, UP).any()
-    assert not raw.points_in_hand(hand, poses, openings, full_box).any()
+    assert not points_in_hand(hand, poses, openings, full_box, raw.POINT_TOLERANCE).any()
     scores = np.array([g.score for g in grasps])
     assert np.all(np.diff(scores) <= 0) and scores[0] > 0.99  # top-down first
     for g in grasps:

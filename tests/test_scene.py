@@ -74,7 +74,7 @@ def test_depth_components_cut_at_depth_jumps() -> None:
 
 def test_run_scene_in_the_robot_frame(frame, recogniser) -> None:
     from dsq.grasp.hand import load_panda_hand, table_collisions
-    from dsq.scene.obstacles import points_in_hand
+    from dsq.grasp.hand_points import points_in_hand
     from dsq.scene.pipeline import run_scene
 
     result = run_scene(frame.depth, frame.intrinsics, recogniser, camera_pose=frame.camera_pose, max_grasps=5)
@@ -103,20 +103,6 @@ def test_run_scene_in_the_robot_frame(frame, recogniser) -> None:
     best_object, best_grasp = result.best()
     assert best_grasp is best_object.grasps[0]
     assert set(result.timings) == {"segment", "recognise", "grasp", "total"}
-
-
-def test_points_in_hand_is_exact_where_the_inscribed_boxes_are_sure() -> None:
-    from dsq.grasp.hand import certain_collisions, load_panda_hand
-    from dsq.scene.obstacles import points_in_hand
-
-    hand = load_panda_hand()
-    poses, openings = np.eye(4)[None], np.array([0.05])
-    points = rng_for(0, "hand-points").uniform([-0.06, -0.12, -0.16], [0.06, 0.12, 0.03], (3000, 3))
-    inside = np.array([points_in_hand(hand, poses, openings, p[None])[0] for p in points])
-    sure = np.array([certain_collisions(hand, poses, openings, p[None])[0] for p in points])
-    assert sure.any() and np.all(inside[sure]) and inside.sum() > sure.sum()
-    assert points_in_hand(hand, poses.repeat(2, 0), np.array([0.05, 0.05]), points).all()
-    assert not points_in_hand(hand, poses, openings, np.array([[0.0, 0.0, 0.0], [0.5, 0.5, 0.5]])).any()
 
 
 def _write_inputs(folder: Path, depth: np.ndarray, intrinsics: Intrinsics, pose: np.ndarray | None = None) -> list[str]:

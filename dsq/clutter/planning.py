@@ -39,7 +39,6 @@ from dataclasses import dataclass, field
 from typing import Any, Callable, Sequence
 
 import numpy as np
-from scipy.spatial import cKDTree
 
 from dsq.clutter.scene import ClutterScene, DepthView
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
@@ -104,7 +103,7 @@ class ObstacleGeometry(PlannerGeometry):
 
     def __init__(self, base: PlannerGeometry, own_points: np.ndarray, obstacle_points: np.ndarray, hand: Any,
                  colliders: Sequence[Any] = ()) -> None:
-        from dsq.scene.obstacles import hand_reach
+        from dsq.grasp.hand_points import PointCells, hand_reach
 
         self.base = base
         reach = hand_reach(hand)
@@ -112,18 +111,18 @@ class ObstacleGeometry(PlannerGeometry):
         lo, hi = own.min(axis=0) - reach, own.max(axis=0) + reach
         points = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
         self.obstacle_points = points[np.all((points >= lo) & (points <= hi), axis=1)]
-        self._tree = cKDTree(self.obstacle_points)
+        self._cells = PointCells.of(self.obstacle_points)
         self.colliders = list(colliders)
 
     def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: Any) -> Proposal:
         return self.base.propose(rng, settings, hand)
 
     def cheap_collisions(self, hand: Any, poses: np.ndarray, openings: np.ndarray, points: np.ndarray) -> np.ndarray:
-        from dsq.scene.obstacles import points_in_hand
+        from dsq.grasp.hand_points import points_in_hand
 
         hit = self.base.cheap_collisions(hand, poses, openings, points)
         free = ~hit
-        hit[free] = points_in_hand(hand, poses[free], openings[free], self.obstacle_points, self._tree)
+        hit[free] = points_in_hand(hand, poses[free], openings[free], self._cells)
         return hit
 
     def mass_properties(self, table_point: np.ndarray, table_normal: np.ndarray) -> Any:

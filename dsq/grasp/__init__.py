@@ -4,6 +4,7 @@
 - :mod:`dsq.grasp.frames`: the DESIGN.md §6 gripper frame from a contact pair;
 - :mod:`dsq.grasp.antipodal`: surface samples → antipodal pairs → gripper candidates;
 - :mod:`dsq.grasp.hand`: the Panda hand (pybullet's URDF and meshes) and its collision tests;
+- :mod:`dsq.grasp.hand_points`: which gripper poses put an observed point inside the hand;
 - :mod:`dsq.grasp.mass`: the estimated solids (volume, centre of mass) the weight-aware ranking uses;
 - :mod:`dsq.grasp.planner`: :class:`PlannerSettings`, the scores (rankings) and :func:`~dsq.grasp.planner.plan`,
   the skeleton every planner runs with its :class:`~dsq.grasp.planner.PlannerGeometry`;

@@ -201,17 +201,16 @@ def load_panda_hand(tcp_offset: float = TCP_OFFSET) -> PandaHand:
     )
 
 
-def table_collisions(
+def lowest_heights(
     hand: PandaHand,
     poses: np.ndarray,
     openings: np.ndarray,
     table_point: np.ndarray,
     table_normal: np.ndarray,
-    margin: float = TABLE_MARGIN,
 ) -> np.ndarray:
-    """(g,) bool: the hand or a finger reaches below ``margin`` above the table plane
-    (``table_point`` (3,), ``table_normal`` (3,) pointing up, away from the table), for
-    poses (g, 4, 4) and openings (g,). Exact for the convex links: a convex body's lowest
+    """(g,) the height (m) of the hand's lowest point above the table plane (``table_point``
+    (3,), ``table_normal`` (3,) pointing up, away from the table), for poses (g, 4, 4) and
+    openings (g,); negative below it. Exact for the convex links: a convex body's lowest
     point is a vertex, found by its support function min_v v · Rᵀ n."""
     normal = np.asarray(table_normal, dtype=np.float64)
     normal = normal / np.linalg.norm(normal)
@@ -222,7 +221,20 @@ def table_collisions(
         down = transforms[:, i, :3, :3].transpose(0, 2, 1) @ normal  # n in link coordinates (g, 3)
         height = (transforms[:, i, :3, 3] - point) @ normal + (down @ link.vertices.T).min(axis=1)
         lowest = np.minimum(lowest, height)
-    return lowest < margin
+    return lowest
+
+
+def table_collisions(
+    hand: PandaHand,
+    poses: np.ndarray,
+    openings: np.ndarray,
+    table_point: np.ndarray,
+    table_normal: np.ndarray,
+    margin: float = TABLE_MARGIN,
+) -> np.ndarray:
+    """(g,) bool: the hand or a finger reaches below ``margin`` above the table plane, for
+    poses (g, 4, 4) and openings (g,) (:func:`lowest_heights`)."""
+    return lowest_heights(hand, poses, openings, table_point, table_normal) < margin
 
 
 def certain_collisions(

@@ -9,8 +9,9 @@ Every planner supplies only its object geometry, a :class:`PlannerGeometry`:
 1. ``geometry.propose``: the candidates (surface samples → antipodal pairs →
    :class:`~dsq.grasp.antipodal.GraspCandidates`) and the object points its cheap test uses
    (a :class:`Proposal`);
-2. fingers opened to width + ``clearance`` (:func:`dsq.grasp.hand.grasp_openings`) and the
-   score below;
+2. fingers opened to width + ``clearance`` (:func:`dsq.grasp.hand.grasp_openings`), a candidate
+   whose fingers would reach into the table backed off along its approach by up to
+   ``standoff`` (:func:`back_off`), and the score below;
 3. the first pass, walking the candidates best first in chunks (:func:`first_passing`): the
    exact table test (:func:`dsq.grasp.hand.table_collisions`) and then the geometry's cheap,
    vectorised ``cheap_collisions``, until ``max_checked`` candidates pass;
@@ -71,6 +72,17 @@ The default ranking is :data:`DEFAULT_RANKING` (the thesis's); the trials' ranki
 ``grasp.ranking`` param, a benchmark's choice (``benchmarks/grasp_ranking.py``) on instances
 and placements other than the test ones.
 
+**Standoff.** A candidate's gripper origin is the contacts' midpoint, which puts the contacts
+at the middle of the finger pads (:data:`dsq.grasp.hand.TCP_OFFSET`). On a low object (a
+Jenga block lying flat, a hammer's head) the antipodal contacts sit a few millimetres above
+the table and the fingertips, 8.75 mm further down, reach into it. The pad is 17.5 mm long
+along the approach, so the gripper can back off along its approach and still touch the same
+contacts nearer the fingertips: :func:`back_off` raises each candidate that reaches into the
+table by the least that clears it, when that is at most ``standoff`` (m), and leaves the rest
+as they are. :data:`MAX_STANDOFF` (4.4 mm, a quarter of the pad: the contacts stay on the
+pad's middle half) is what the trials use (``grasp.standoff_mm``); the library's default is 0,
+the thesis's planner.
+
 A new planner is one module: a :class:`PlannerGeometry` subclass and a function that builds
 it and calls :func:`plan`.
 """
@@ -94,6 +106,7 @@ from dsq.grasp.hand import (
     PandaHand,
     grasp_openings,
     load_panda_hand,
+    lowest_heights,
     table_collisions,
 )
 from dsq.grasp.mass import MassProperties
@@ -105,6 +118,7 @@ __all__ = [
     "GRAVITY",
     "GRIP_FORCE",
     "LEVER_WEIGHT",
+    "MAX_STANDOFF",
     "PAD_FRICTION",
     "PAD_RADIUS",
     "RANKINGS",
@@ -115,6 +129,7 @@ __all__ = [
     "PlannerGeometry",
     "PlannerSettings",
     "Proposal",
+    "back_off",
     "first_passing",
     "grasp_scores",
     "grasps_from",
@@ -136,6 +151,11 @@ RANKINGS = ("top_down", "weight_aware", "torque_only")
 #: callers); the trials choose theirs with ``grasp.ranking``, decided by
 #: ``benchmarks/grasp_ranking.py`` on instances and placements other than the stage's.
 DEFAULT_RANKING = "top_down"
+#: The most (m) a candidate backs off along its approach to clear the table (module docstring):
+#: a quarter of the finger pad's length, whose flat inner face spans 0.0362–0.0537 m of the
+#: finger frame (pybullet_data's ``franka_panda`` collision mesh, :mod:`dsq.sim.panda`), so the
+#: contacts stay on the pad's middle half.
+MAX_STANDOFF = 0.25 * (0.0537 - 0.0362)
 #: The weight-aware rankings' default ``part_floor``: samples / (2 · parts) per part first.
 WEIGHT_PART_FLOOR = 0.5
 #: Weight of the lever term d / R against the top-down term (module docstring).
@@ -187,7 +207,8 @@ class PlannerSettings:
     at most ``max_grasps`` grasps are returned (all that pass when None). Pairs are antipodal
     within ``max_angle`` (rad) and ``min_width`` <= width <= ``max_width`` (m); fingers open
     to width + ``clearance`` (m); a link closer than ``table_margin`` (m) to the table
-    collides; ``tie_weight`` weighs the quality in the score (module docstring). ``ranking``
+    collides, and a candidate backs off up to ``standoff`` (m) along its approach to clear it
+    (:func:`back_off`; 0: not at all); ``tie_weight`` weighs the quality in the score (module docstring). ``ranking``
     (:data:`RANKINGS`) picks the score; the weight-aware ones assume ``density`` (kg/m³), weigh
     the lever by ``lever_weight`` and take the pads' torsional capacity from ``grip_force`` (N),
     ``pad_friction`` and ``pad_radius`` (m) (module docstring). The box planner has no samples
@@ -203,6 +224,7 @@ class PlannerSettings:
     max_width: float = MAX_WIDTH
     clearance: float = CLEARANCE
     table_margin: float = TABLE_MARGIN
+    standoff: float = 0.0
     tie_weight: float = TIE_WEIGHT
     ranking: str = DEFAULT_RANKING
     part_floor: float | None = None
@@ -219,7 +241,7 @@ class PlannerSettings:
         _count("max_grasps", self.max_grasps, allow_none=True)
         if self.ranking not in RANKINGS:
             raise ValueError(f"PlannerSettings: ranking must be one of {', '.join(RANKINGS)}, got {self.ranking!r}")
-        reals = ("max_angle", "min_width", "max_width", "clearance", "table_margin", "tie_weight", "density",
+        reals = ("max_angle", "min_width", "max_width", "clearance", "table_margin", "standoff", "tie_weight", "density",
                  "lever_weight", "grip_force", "pad_friction", "pad_radius")
         if self.part_floor is not None:
             reals += ("part_floor",)
@@ -231,6 +253,9 @@ class PlannerSettings:
             raise ValueError(f"PlannerSettings: part_floor must be in [0, 1] or None, got {self.part_floor}")
         if self.lever_weight < 0.0:
             raise ValueError(f"PlannerSettings: lever_weight must be >= 0, got {self.lever_weight}")
+        if not 0.0 <= self.standoff <= 2.0 * MAX_STANDOFF:
+            raise ValueError(f"PlannerSettings: standoff must be in [0, {2000 * MAX_STANDOFF:.2f}] mm (the contacts on "
+                             f"the finger pad), got {1000 * self.standoff:.2f} mm")
         for name in ("density", "grip_force", "pad_friction", "pad_radius"):
             if getattr(self, name) <= 0.0:
                 raise ValueError(f"PlannerSettings: {name} must be > 0, got {getattr(self, name)}")
@@ -445,6 +470,32 @@ def grasps_from(candidates: GraspCandidates, openings: np.ndarray, scores: np.nd
     ]
 
 
+def back_off(candidates: GraspCandidates, openings: np.ndarray, hand: PandaHand, table_point: np.ndarray,
+             table_normal: np.ndarray, margin: float, standoff: float) -> GraspCandidates:
+    """``candidates`` with each one whose hand, fingers open to ``openings`` (g,), comes closer
+    than ``margin`` (m) to the table (``table_point`` (3,), unit ``table_normal`` (3,))
+    moved back along its approach (its pose's z) by the least distance s <= ``standoff`` (m)
+    that clears it (module docstring); the others, and those s cannot clear, unchanged.
+
+    Backing off by s raises every point of the hand by s · (−z · n): the lift needed is
+    (margin − lowest) / (−z · n), for an approach that points down at all."""
+    if standoff <= 0.0 or len(candidates) == 0:
+        return candidates
+    lowest = lowest_heights(hand, candidates.poses, openings, table_point, table_normal)
+    approach = candidates.poses[:, :3, 2]
+    rate = -(approach @ table_normal)  # height gained per metre backed off
+    deficit = margin - lowest
+    with np.errstate(divide="ignore", invalid="ignore"):
+        # 1e-9: so that the moved hand passes the table test in floating point too
+        shift = np.where(rate > 1e-6, deficit / rate + 1e-9, np.inf)
+    moved = (deficit > 0.0) & (shift <= standoff)
+    if not moved.any():
+        return candidates
+    poses = candidates.poses.copy()
+    poses[moved, :3, 3] -= shift[moved, None] * approach[moved]
+    return GraspCandidates(poses, candidates.widths, candidates.quality, candidates.contacts, candidates.pair)
+
+
 def plan(
     geometry: PlannerGeometry,
     table_point: np.ndarray,
@@ -471,6 +522,7 @@ def plan(
     if len(candidates) == 0:
         return []
     openings = grasp_openings(candidates.widths, hand, settings.clearance)
+    candidates = back_off(candidates, openings, hand, table_point, normal, settings.table_margin, settings.standoff)
     mass = None
     if settings.ranking != "top_down":
         mass = geometry.mass_properties(np.asarray(table_point, dtype=np.float64).reshape(3), normal)

@@ -24,7 +24,7 @@ and nothing else from it; with no such hull, the points' centroid and zero weigh
 Everything is vectorised: candidate pairs are screened as dense samples × points matrices
 (normals facing each other, width in range: two GEMMs per chunk of samples), the contact-line
 test and the best partner per sample are array operations on the survivors, and the
-collision test runs over candidates × points in chunks.
+point test runs on cells of the cloud (:mod:`dsq.grasp.hand_points`).
 """
 
 from __future__ import annotations
@@ -36,6 +36,7 @@ import open3d as o3d
 
 from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps
 from dsq.grasp.hand import PandaHand
+from dsq.grasp.hand_points import PointCells, points_in_hand
 from dsq.grasp.hull import support_hull
 from dsq.grasp.mass import MassProperties, convex_properties
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
@@ -47,7 +48,7 @@ NORMAL_NEIGHBOURS = 30
 #: inside a link: about the axial noise of the default camera (1.2–1.7 mm at 0.6–0.9 m),
 #: so that the noise of the very face being grasped does not reject every grasp.
 POINT_TOLERANCE = 0.002
-#: Work per chunk of the vectorised point test: candidates × points.
+#: Work per chunk of the vectorised pair screen: samples × points.
 _CHUNK_ELEMENTS = 1_000_000
 
 
@@ -133,68 +134,12 @@ def observed_pairs(
     return AntipodalPairs(points[p], points[col], normals[p], normals[col], dist, quality)
 
 
-def points_in_hand(
-    hand: PandaHand,
-    poses: np.ndarray,
-    openings: np.ndarray,
-    points: np.ndarray,
-    tolerance: float = POINT_TOLERANCE,
-) -> np.ndarray:
-    """(g,) bool: some point of ``points`` (n, 3) lies more than ``tolerance`` m inside the
-    palm's or an open finger's convex hull, for gripper poses (g, 4, 4) and openings (g,).
-
-    Exact for point samples (complete, unlike the inscribed boxes of
-    :func:`dsq.grasp.hand.certain_collisions`): each link's hull is the intersection of its
-    face planes. Vectorised over candidates × points in chunks, with a bounding-box cull
-    before the plane test.
-    """
-    poses = np.asarray(poses, dtype=np.float64).reshape(-1, 4, 4)
-    openings = np.asarray(openings, dtype=np.float64).reshape(-1)
-    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
-    hit = np.zeros(len(poses), dtype=bool)
-    if len(points) == 0 or len(poses) == 0:
-        return hit
-    links = []
-    for mesh, box in zip(hand.links, (hand.palm_box, hand.finger_box, hand.finger_box)):
-        normals = np.asarray(mesh.face_normals, dtype=np.float64)
-        offsets = np.einsum("fi,fi->f", normals, mesh.triangles[:, 0]) - tolerance
-        links.append((normals, offsets, mesh.bounds[0] + tolerance, mesh.bounds[1] - tolerance,
-                      box[0] + tolerance, box[1] - tolerance))
-    chunk = max(1, _CHUNK_ELEMENTS // len(points))
-    points_t = np.ascontiguousarray(points.T)  # (3, n)
-    for start in range(0, len(poses), chunk):
-        transforms = hand.link_transforms(poses[start : start + chunk], openings[start : start + chunk])
-        done = hit[start : start + len(transforms)]  # a view: filled in place
-        for i in (1, 2, 0):  # the fingers hit most often; skip candidates already hit
-            todo = np.flatnonzero(~done)
-            if todo.size == 0:
-                break
-            normals, offsets, low, high, inner_low, inner_high = links[i]
-            rot_t = transforms[todo, i, :3, :3].transpose(0, 2, 1)  # (g, 3, 3) world → link
-            shift = rot_t @ transforms[todo, i, :3, 3, None]  # (g, 3, 1)
-            # Link-frame coordinates as (g, 3, n): one GEMM, then contiguous (g, n) per axis.
-            local = (rot_t.reshape(-1, 3) @ points_t).reshape(len(todo), 3, -1) - shift
-            near = (local[:, 0] > low[0]) & (local[:, 0] < high[0])
-            for axis in (1, 2):
-                near &= (local[:, axis] > low[axis]) & (local[:, axis] < high[axis])
-            candidate, point = np.nonzero(near)
-            if candidate.size == 0:
-                continue
-            near_points = local[candidate, :, point]  # (m, 3)
-            # A point in the link's inscribed box is a hit without the plane test.
-            certain = np.all((near_points > inner_low) & (near_points < inner_high), axis=1)
-            done[todo[candidate[certain]]] = True
-            rest = ~done[todo[candidate]]
-            inside = np.all(near_points[rest] @ normals.T <= offsets, axis=1)
-            done[todo[candidate[rest][inside]]] = True
-    return hit
-
-
 class RawGeometry(PlannerGeometry):
     """The observed points themselves as a planner geometry: normals estimated on the cloud
     (:func:`estimate_normals`), pairs between observed points (:func:`observed_pairs`) and,
     as the first pass's test, observed points deeper than ``point_tolerance`` inside a link
-    (:func:`points_in_hand`: exact for point samples, so there is no later exact test).
+    (:func:`dsq.grasp.hand_points.points_in_hand`: exact for point samples, so there is no later
+    exact test).
 
     ``points`` (n, 3) the observed cloud (finite); ``viewpoint`` (3,) the camera position
     the normals are turned to (None: away from the centroid); ``normal_radius`` (m),
@@ -215,6 +160,7 @@ class RawGeometry(PlannerGeometry):
         self.viewpoint = viewpoint
         self.normal_radius, self.normal_neighbours = normal_radius, normal_neighbours
         self.point_tolerance = point_tolerance
+        self._cells: PointCells | None = None
 
     def propose(self, rng: np.random.Generator, settings: PlannerSettings, hand: PandaHand) -> Proposal:
         """``settings.samples`` observed points (all when fewer), drawn from ``rng`` without
@@ -242,7 +188,12 @@ class RawGeometry(PlannerGeometry):
         self, hand: PandaHand, poses: np.ndarray, openings: np.ndarray, points: np.ndarray
     ) -> np.ndarray:
         """(c,) bool: an observed point of ``points`` (n, 3) more than ``point_tolerance``
-        inside the palm or a finger (:func:`points_in_hand`)."""
+        inside the palm or a finger (:func:`dsq.grasp.hand_points.points_in_hand`; the cloud's
+        cells are built once)."""
+        if points is self.points:
+            if self._cells is None:
+                self._cells = PointCells.of(self.points)
+            points = self._cells
         return points_in_hand(hand, poses, openings, points, self.point_tolerance)
 
 
@@ -271,7 +222,8 @@ def plan_raw_grasps(
     (DESIGN.md §6 frame, origin at the contacts' midpoint). Walking the candidates by score
     (:func:`dsq.grasp.planner.grasp_scores`), those whose hand reaches the table
     (:func:`dsq.grasp.hand.table_collisions`, fingers open to width + ``clearance``) or
-    contains an observed point deeper than ``point_tolerance`` (:func:`points_in_hand`) are
+    contains an observed point deeper than ``point_tolerance``
+    (:func:`dsq.grasp.hand_points.points_in_hand`) are
     dropped, until ``max_checked`` pass; at most ``max_grasps`` are returned. An empty list
     means no grasp was found (e.g. no antipodal pair is observed).
     """

@@ -68,6 +68,7 @@ class GraspSettings:
     mesh_sets: tuple[Any, ...] = ()
     sensitivity: SensitivitySettings = SensitivitySettings()
     ranking: str = DEFAULT_RANKING
+    standoff_mm: float = 0.0
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "GraspSettings":
@@ -85,7 +86,7 @@ class GraspSettings:
         """The settings of one trial of an object of ``mass`` (kg; None: by density)."""
         return TrialSettings(camera=self.camera, grasp_samples=self.grasp_samples, max_attempts=self.max_attempts,
                              log_rate=self.log_rate, scene=trial_scene_config(self.density, mass, physics),
-                             ranking=self.ranking)
+                             ranking=self.ranking, standoff=self.standoff_mm / 1000.0)
 
     def record(self) -> dict[str, Any]:
         """The settings as plain values, for the trial logs' metadata."""

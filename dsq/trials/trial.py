@@ -125,6 +125,9 @@ class TrialSettings:
     push_tolerance: float = 0.02
     #: The planners' ranking (:data:`dsq.grasp.planner.RANKINGS`): the ``grasp.ranking`` param.
     ranking: str = DEFAULT_RANKING
+    #: How far (m) a grasp may back off along its approach to clear the table
+    #: (:func:`dsq.grasp.planner.back_off`): the ``grasp.standoff_mm`` param.
+    standoff: float = 0.0
 
 
 @dataclass
@@ -451,7 +454,8 @@ def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], sett
 
     began = time.perf_counter()
     # The trial tries at most max_attempts grasps: the planner stops looking once it has them.
-    planner = PlannerSettings(samples=settings.grasp_samples, ranking=settings.ranking, max_grasps=settings.max_attempts)
+    planner = PlannerSettings(samples=settings.grasp_samples, ranking=settings.ranking, max_grasps=settings.max_attempts,
+                              standoff=settings.standoff)
     if method in POINT_PLANNERS:
         grasps = POINT_PLANNERS[method](points, view.table_point, view.table_normal, rng, viewpoint=view.viewpoint,
                                         settings=planner) if len(points) else []
