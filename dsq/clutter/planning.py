@@ -41,7 +41,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from dsq.clutter.scene import ClutterScene, DepthView
-from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
+from dsq.grasp.planner import MAX_STANDOFF, Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
 from dsq.scene.pipeline import DEFAULT_MAX_GRASPS, OBSTACLE_MIN_POINTS
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
@@ -153,7 +153,9 @@ def _majority_owner(owner: np.ndarray) -> int:
 
 
 def _settings(samples: int, max_grasps: int = DEFAULT_MAX_GRASPS) -> PlannerSettings:
-    return PlannerSettings(samples=samples, max_grasps=max_grasps)
+    """The rounds' planner: ``samples`` and ``max_grasps``, backing off from the table as the
+    trials and ``run_scene`` do (:data:`dsq.grasp.planner.MAX_STANDOFF`)."""
+    return PlannerSettings(samples=samples, max_grasps=max_grasps, standoff=MAX_STANDOFF)
 
 
 def plan_dsqnet(view: DepthView, recogniser: Any, seed: int, samples: int = 300) -> RoundPlan:

@@ -137,11 +137,11 @@ def _plan(dsqs_per_object: list[list[DSQ]], points: np.ndarray, owners: np.ndarr
           table: TablePlane, max_grasps: int, seed: int) -> list[list[Grasp]]:
     """Each object's grasps (best first) among the others (:class:`SceneGeometry`)."""
     from dsq.grasp.hand import ObjectCollider, load_panda_hand
-    from dsq.grasp.planner import PlannerSettings, plan
+    from dsq.grasp.planner import MAX_STANDOFF, PlannerSettings, plan
     from dsq.scene.obstacles import SceneGeometry
 
     hand = load_panda_hand()
-    settings = PlannerSettings(max_grasps=max_grasps)
+    settings = PlannerSettings(max_grasps=max_grasps, standoff=MAX_STANDOFF)  # backing off from the table as the trials do
     colliders = [ObjectCollider(dsqs, hand) for dsqs in dsqs_per_object]
     grasps = []
     for k, dsqs in enumerate(dsqs_per_object):  # a few objects; each plan is vectorised
