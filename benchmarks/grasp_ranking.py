@@ -1,12 +1,13 @@
-"""How the trials' success depends on the planners' ranking and standoff (dsq/grasp/planner.py):
-the top-down ranking against the weight-aware one and its torque-only ablation, and backing off
-from the table or not, run on the stage's code path. An ablation to choose the defaults by, on
-instances and placements other than the test ones (the trials' are the ``grasp.ranking`` and
-``grasp.standoff_mm`` params).
+"""How the trials' success depends on the planners' ranking, standoff and observed-points test
+(dsq/grasp/planner.py, dsq/grasp/selection.py): the top-down ranking against the weight-aware
+one and its torque-only ablation, backing off from the table or not, and keeping the observed
+points out of the hand or not, run on the stage's code path. An ablation to choose the defaults by, on
+instances and placements other than the test ones (the trials' are the ``grasp.ranking``,
+``grasp.standoff_mm`` and ``grasp.observed_points`` params).
 
     python -m benchmarks.grasp_ranking [--params params.yaml] [--methods gt,dsqnet_vis]
                                        [--rankings top_down,weight_aware,torque_only]
-                                       [--standoffs 0,4.375]
+                                       [--standoffs 0,4.375] [--observed off,on]
                                        [--objects bottle,hammer,...] [--trials 3] [--seed N]
                                        [--mesh-folder DIR [--mesh-scale S]] [--models data/models]
                                        [--workers 2]
@@ -14,11 +15,11 @@ instances and placements other than the test ones (the trials' are the ``grasp.r
 Runs ``--trials`` trials of every ``--objects`` object (Table 4.3 names; the stage's YCB-sized
 instances drawn from ``--seed``, default the params' seed, so another seed gives other
 instances and placements) and of every mesh in ``--mesh-folder`` (no true parts: no ``gt``),
-for each method under each ranking and each standoff (mm; default the params' own). Both reach
-the planners as the stage's do, through ``GraspSettings.ranking`` and
-``GraspSettings.standoff_mm``; the same placements meet every variant, so the variants are
+for each method under each ranking, each standoff (mm) and each observed-points switch (default
+the params' own). They reach the planners as the stage's do, through ``GraspSettings.ranking``,
+``standoff_mm`` and ``observed_points``; the same placements meet every variant, so the variants are
 compared pairwise by placement (McNemar's exact test against the first one). Prints per variant
-(``ranking``, or ``ranking@standoff`` with several standoffs) and method the success count,
+(``ranking``, with ``@standoff`` and ``±observed`` where several are crossed) and method the success count,
 the failure stages, the p-value, the median planning time, and the hardware; nothing is
 written but a temporary log folder.
 """
@@ -44,16 +45,29 @@ from dsq.trials.trial_stats import paired_comparison
 from dsq.workers import Backend
 
 
-def ranked(settings: GraspSettings, ranking: str, standoff_mm: float | None = None) -> GraspSettings:
-    """``settings`` with the trials' ``ranking`` (one of :data:`dsq.grasp.planner.RANKINGS`)
-    and ``standoff_mm`` (None: the settings' own)."""
+def ranked(settings: GraspSettings, ranking: str, standoff_mm: float | None = None,
+           observed_points: bool | None = None) -> GraspSettings:
+    """``settings`` with the trials' ``ranking`` (one of :data:`dsq.grasp.planner.RANKINGS`),
+    ``standoff_mm`` and ``observed_points`` (None: the settings' own)."""
     if ranking not in RANKINGS:
         raise SystemExit(f"unknown ranking {ranking!r}; known: {', '.join(RANKINGS)}")
-    if standoff_mm is None:
-        return dataclasses.replace(settings, ranking=ranking)
-    if not 0.0 <= standoff_mm <= 1000 * 2 * MAX_STANDOFF:
-        raise SystemExit(f"standoff {standoff_mm} mm outside [0, {2000 * MAX_STANDOFF:.2f}] mm")
-    return dataclasses.replace(settings, ranking=ranking, standoff_mm=standoff_mm)
+    settings = dataclasses.replace(settings, ranking=ranking)
+    if standoff_mm is not None:
+        if not 0.0 <= standoff_mm <= 1000 * 2 * MAX_STANDOFF:
+            raise SystemExit(f"standoff {standoff_mm} mm outside [0, {2000 * MAX_STANDOFF:.2f}] mm")
+        settings = dataclasses.replace(settings, standoff_mm=standoff_mm)
+    if observed_points is not None:
+        settings = dataclasses.replace(settings, observed_points=observed_points)
+    return settings
+
+
+def _switches(text: str) -> list[bool | None]:
+    """``--observed``'s values: off/on each, or [None] (the params' own) for ''."""
+    values = {"off": False, "on": True}
+    out = [values.get(v) for v in text.split(",") if v]
+    if any(v is None for v in out):
+        raise SystemExit(f"--observed takes off and on, comma-separated; got {text!r}")
+    return out or [None]
 
 
 def summary(rows: list[dict], rankings: list[str], methods: list[str]) -> dict:
@@ -91,6 +105,8 @@ def main() -> None:
                         f"of the comparisons (default {','.join(RANKINGS)})")
     parser.add_argument("--standoffs", default="", help="comma-separated standoffs (mm) crossed with the rankings "
                         "(default: the params' grasp.standoff_mm)")
+    parser.add_argument("--observed", default="", help="off,on: the DSQ planner's observed-points test crossed with "
+                        "the rest (default: the params' grasp.observed_points)")
     parser.add_argument("--objects", default=",".join(THESIS_OBJECTS), help="comma-separated Table 4.3 objects "
                         "('' for none)")
     parser.add_argument("--trials", type=int, default=3, help="trials per object, method and ranking (default 3)")
@@ -106,8 +122,10 @@ def main() -> None:
     params = {**params, "seed": seed, "grasp": {**params["grasp"], "workers": args.workers}}
     methods = args.methods.split(",")
     standoffs = [float(v) for v in args.standoffs.split(",") if v] or [None]
-    variants = {(r if len(standoffs) == 1 else f"{r}@{v:g}mm"): (r, v)
-                for r in args.rankings.split(",") for v in standoffs}
+    switches = _switches(args.observed)
+    variants = {(r + ("" if len(standoffs) == 1 else f"@{v:g}mm")
+                 + ("" if len(switches) == 1 else ("+observed" if o else "-observed"))): (r, v, o)
+                for r in args.rankings.split(",") for v in standoffs for o in switches}
     names = [n for n in args.objects.split(",") if n]
     objects = list(thesis_instances(names, seed, params["grasp"]["instances_per_object"])) if names else []
     if args.mesh_folder is not None:
@@ -117,8 +135,8 @@ def main() -> None:
     rows: list[dict] = []
     started = time.perf_counter()
     with tempfile.TemporaryDirectory() as logs:
-        for k, (name, (ranking, standoff)) in enumerate(variants.items()):
-            settings = ranked(base, ranking, standoff)
+        for k, (name, (ranking, standoff, observed)) in enumerate(variants.items()):
+            settings = ranked(base, ranking, standoff, observed)
             folder = Path(logs) / str(k)
             folder.mkdir()
             jobs = [dataclasses.replace(j, trial_id=f"{name}|{j.trial_id}")

@@ -224,6 +224,9 @@ GRASP: list[Field] = [
     # How far (mm) a grasp may back off along its approach to clear the table, the contacts
     # still on the finger pad (dsq.grasp.planner.back_off; 0: not at all).
     Field("grasp.standoff_mm", "float", 0.0, 8.75),
+    # Whether the DSQ planner keeps the points an estimate was made from out of the hand
+    # (dsq.grasp.selection.UnionGeometry; never for gt).
+    Field("grasp.observed_points", "bool"),
     # The trials' cameras render like stage render (dvc.yaml: params render): checked at start
     # here too, not only once the trial workers build their RenderSettings.
     *RENDER[1:],
@@ -293,6 +296,7 @@ OPTIONAL_KEYS: tuple[str, ...] = (
     "evaluate.external.meshes",
     "grasp.ranking",  # the planners' ranking in the trials (dsq.grasp.planner.RANKINGS)
     "grasp.standoff_mm",  # the planners' standoff from the table in the trials (dsq.grasp.planner.back_off)
+    "grasp.observed_points",  # the DSQ planner's test of the observed points in the trials
     # The physics sweep of the grasp stage (dsq.trials.sensitivity checks the values).
     "grasp.sensitivity.methods",
     "grasp.sensitivity.trials_per_object",

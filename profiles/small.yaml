@@ -140,6 +140,10 @@ grasp:
   # of the 17.5 mm pad; 0 is the thesis's planner. Chosen by benchmarks/grasp_ranking.py
   # (--standoffs) on instances and placements of another seed than the stage's.
   standoff_mm: 4.375
+  # The DSQ planner keeps the points an estimate was made from out of the hand (deeper than
+  # the 2 mm sensor tolerance), so that fingers never close through a seen face the estimate
+  # falls short of; never for gt. Chosen by benchmarks/grasp_ranking.py (--observed) on seed 101.
+  observed_points: true
   # Trial sets of meshes no one here made: {builtin: household} (shipped with pybullet_data)
   # or your own, {folder: path/to/meshes, scale: 0.001} (OBJ/STL/PLY).
   mesh_sets: [{builtin: household}]

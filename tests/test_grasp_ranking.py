@@ -270,7 +270,7 @@ def test_the_params_offer_exactly_the_planners_rankings() -> None:
     assert next(f for f in GRASP if f.key == "grasp.ranking").choices == RANKINGS
 
 
-def test_the_standoff_param_reaches_the_trials_in_metres() -> None:
+def test_the_standoff_and_observed_points_params_reach_the_trials() -> None:
     from pathlib import Path
 
     import yaml
@@ -285,5 +285,7 @@ def test_the_standoff_param_reaches_the_trials_in_metres() -> None:
     settings = GraspSettings.from_params(params)
     assert settings.standoff_mm == params["grasp"]["standoff_mm"] == pytest.approx(1000 * MAX_STANDOFF)
     assert settings.trial(0.1).standoff == pytest.approx(MAX_STANDOFF)
-    older = {**params, "grasp": {k: v for k, v in params["grasp"].items() if k != "standoff_mm"}}
-    assert GraspSettings.from_params(older).trial(0.1).standoff == 0.0  # a file without it keeps its meaning
+    assert settings.observed_points is params["grasp"]["observed_points"] is settings.trial(0.1).observed_points is True
+    older = {**params, "grasp": {k: v for k, v in params["grasp"].items() if k not in ("standoff_mm", "observed_points")}}
+    before = GraspSettings.from_params(older).trial(0.1)
+    assert before.standoff == 0.0 and before.observed_points is False  # a file without them keeps its meaning

@@ -98,3 +98,32 @@ def test_planning_time_per_object() -> None:
         times.append(time.perf_counter() - began)
         assert grasps
     assert min(times) < 0.6
+
+
+def test_the_observed_points_stay_out_of_the_hand() -> None:
+    """An estimate 1 cm narrower than the box the camera saw: without the observed points its
+    grasps close the fingers through the seen faces; with them, every grasp keeps the seen
+    points out of the hand (deeper than the tolerance), and points the hand never meets change
+    nothing."""
+    from dsq.grasp.hand import grasp_openings
+    from dsq.grasp.hand_points import POINT_TOLERANCE, points_in_hand
+    from dsq.grasp.planner import PlannerSettings
+
+    rng = np.random.default_rng(0)
+    seen = rng.uniform([-0.025, -0.02, 0.0], [0.025, 0.02, 0.06], (3000, 3))
+    seen[:, 0] = np.where(seen[:, 0] < 0, -0.025, 0.025)  # the box's two 5 cm-apart side faces
+    narrow = box_on_table(0.04, 0.04, 0.06)  # the estimate: 4 × 4 × 6 cm
+    settings = PlannerSettings(max_grasps=20)
+    hand = load_panda_hand()
+
+    def touching(grasps: list) -> np.ndarray:
+        poses = np.stack([g.pose for g in grasps])
+        return points_in_hand(hand, poses, grasp_openings(np.array([g.width for g in grasps]), hand), seen,
+                              POINT_TOLERANCE)
+
+    blind = plan_grasps([narrow], [0, 0, 0], [0, 0, 1], np.random.default_rng(1), settings)
+    careful = plan_grasps([narrow], [0, 0, 0], [0, 0, 1], np.random.default_rng(1), settings, observed=seen)
+    assert touching(blind).any() and careful and not touching(careful).any()
+    far = plan_grasps([narrow], [0, 0, 0], [0, 0, 1], np.random.default_rng(1), settings, observed=seen + [1.0, 0, 0])
+    assert [g.score for g in far] == [g.score for g in blind]
+    np.testing.assert_array_equal(np.stack([g.pose for g in far]), np.stack([g.pose for g in blind]))

@@ -332,6 +332,38 @@ def test_grasp_samples_reaches_every_planner(method: str, monkeypatch: pytest.Mo
     assert seen == [77] and result.failure_stage == "no_grasp"
 
 
+@pytest.mark.parametrize(("method", "switch"), [("gt", True), ("dsqnet_vis", True), ("dsqnet_vis", False)])
+def test_the_observed_points_reach_the_dsq_planner_for_estimates_only(method: str, switch: bool,
+                                                                      monkeypatch: pytest.MonkeyPatch) -> None:
+    """``grasp.observed_points`` hands the DSQ planner the cloud an estimate was made from; the
+    true shape (gt) is planned without it; the settings' standoff reaches the planner too."""
+    import dataclasses
+
+    from dsq.config import load_params
+    from dsq.render.settings import RenderSettings
+    from dsq.trials import trial
+    from dsq.trials.grasp_stage import _perceive
+
+    seen = []
+
+    def spy(dsqs, table_point, table_normal, rng, *, settings, observed=None):
+        seen.append((observed, settings.standoff))
+        return []
+
+    monkeypatch.setattr(trial, "plan_grasps", spy)
+    part, mesh = _box(0.04, 0.06, 0.09)
+    settings = dataclasses.replace(_settings(mass=0.2), observed_points=switch, standoff=0.003)
+    perceive = _perceive(RenderSettings.from_params(load_params(ROOT / "profiles" / "tiny.yaml")))
+    result = run_trial(geometry_from_parts([part]), np.asarray(mesh.vertices), [part], method,
+                       np.random.default_rng(5), settings, perceive, lambda points, *_: [part])
+    (observed, standoff), = seen
+    assert result.failure_stage == "no_grasp" and standoff == 0.003
+    if method == "gt" or not switch:
+        assert observed is None
+    else:
+        assert observed.shape[1] == 3 and len(observed) == result.observed_points > 100
+
+
 def test_a_rest_pose_is_named_by_the_object_axis_that_points_up() -> None:
     from benchmarks.rest_poses import rest_pose_name
 

@@ -24,12 +24,16 @@ import numpy as np
 
 from dsq.grasp.hand import PandaHand
 
-__all__ = ["CELL", "PointCells", "hand_reach", "points_in_hand"]
+__all__ = ["CELL", "POINT_TOLERANCE", "PointCells", "hand_reach", "points_in_hand"]
 
 #: Side (m) of the cells the points are bucketed in. Any side gives the same answers; this
 #: one, half a finger's width, was the fastest of 3–20 mm on the scene benchmark's frames
 #: (tens of points per cell of a seen surface, and most cells decided whole).
 CELL = 0.010
+#: An observed point counts as a hand collision only when it lies deeper than this (m)
+#: inside a link: about the axial noise of the default camera (1.2–1.7 mm at 0.6–0.9 m),
+#: so that the noise of the very face being grasped does not reject every grasp.
+POINT_TOLERANCE = 0.002
 #: Candidates × cells (and candidates × boundary points) per chunk of the vectorised test.
 _CHUNK_ELEMENTS = 1_000_000
 #: Added to every cell's radius, so that rounding in the centre's plane values cannot decide a

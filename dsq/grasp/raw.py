@@ -36,7 +36,7 @@ import open3d as o3d
 
 from dsq.grasp.antipodal import MAX_ANGLE, MAX_WIDTH, MIN_WIDTH, AntipodalPairs, pair_grasps
 from dsq.grasp.hand import PandaHand
-from dsq.grasp.hand_points import PointCells, points_in_hand
+from dsq.grasp.hand_points import POINT_TOLERANCE, PointCells, points_in_hand
 from dsq.grasp.hull import support_hull
 from dsq.grasp.mass import MassProperties, convex_properties
 from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
@@ -44,10 +44,6 @@ from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal,
 #: Neighbourhood of the normal estimate: radius (m) and at most this many neighbours.
 NORMAL_RADIUS = 0.01
 NORMAL_NEIGHBOURS = 30
-#: An observed point counts as a hand collision only when it lies deeper than this (m)
-#: inside a link: about the axial noise of the default camera (1.2–1.7 mm at 0.6–0.9 m),
-#: so that the noise of the very face being grasped does not reject every grasp.
-POINT_TOLERANCE = 0.002
 #: Work per chunk of the vectorised pair screen: samples × points.
 _CHUNK_ELEMENTS = 1_000_000
 

@@ -31,12 +31,13 @@ __all__ = ["SceneGeometry"]
 class SceneGeometry(UnionGeometry):
     """The union of ``dsqs`` (one object) among ``obstacle_points`` (m, 3), the scene's other
     observed points, and ``obstacles``, colliders of the other objects' estimates (module
-    docstring), for ``hand`` (the one the planner is given); ``mesh_resolution`` as for
-    :func:`dsq.grasp.selection.plan_grasps`."""
+    docstring), for ``hand`` (the one the planner is given); ``mesh_resolution`` and
+    ``observed`` (the object's own points) as for :func:`dsq.grasp.selection.plan_grasps`."""
 
     def __init__(self, dsqs: Sequence[DSQ], obstacle_points: np.ndarray, hand: PandaHand,
-                 obstacles: Sequence[ObjectCollider] = (), mesh_resolution: int = 4) -> None:
-        super().__init__(dsqs, mesh_resolution)
+                 obstacles: Sequence[ObjectCollider] = (), mesh_resolution: int = 4,
+                 observed: np.ndarray | None = None) -> None:
+        super().__init__(dsqs, mesh_resolution, observed)
         # Only the points within the hand's reach of the object's box can touch the hand.
         vertices = np.concatenate([np.asarray(m.vertices) for m in self.meshes])
         reach = hand_reach(hand)

@@ -6,8 +6,9 @@ in the output frame (the robot's when a camera pose is given, else the camera's)
 by :meth:`dsq.estimate.recognition.Recogniser.recognise` with the camera as viewpoint and the
 table as support, then grasped by the DSQ planner with the hand kept clear of the table, of
 the other objects' estimates and of every other point the camera saw above the table
-(:class:`dsq.scene.obstacles.SceneGeometry`). The grasps of all objects are ranked together
-by the planner's score (top-down first, then antipodal quality).
+(:class:`dsq.scene.obstacles.SceneGeometry`), and of the object's own seen points. The grasps
+of all objects are ranked together by the planner's score (top-down first, then antipodal
+quality).
 
 An object no grasp fits (wider than the hand everywhere, or boxed in) keeps its DSQs, gets no
 grasps and a note; a scene is not refused for it (its shapes are still an answer).
@@ -146,7 +147,7 @@ def _plan(dsqs_per_object: list[list[DSQ]], points: np.ndarray, owners: np.ndarr
     grasps = []
     for k, dsqs in enumerate(dsqs_per_object):  # a few objects; each plan is vectorised
         others = [c for j, c in enumerate(colliders) if j != k]
-        geometry = SceneGeometry(dsqs, points[obstacle & (owners != k)], hand, others)
+        geometry = SceneGeometry(dsqs, points[obstacle & (owners != k)], hand, others, observed=points[owners == k])
         grasps.append(plan(geometry, table.point, table.normal, rng_for(seed, "scene-grasps", k), settings, hand))
     return grasps
 

@@ -69,6 +69,7 @@ class GraspSettings:
     sensitivity: SensitivitySettings = SensitivitySettings()
     ranking: str = DEFAULT_RANKING
     standoff_mm: float = 0.0
+    observed_points: bool = False
 
     @classmethod
     def from_params(cls, params: Mapping[str, Any]) -> "GraspSettings":
@@ -86,7 +87,8 @@ class GraspSettings:
         """The settings of one trial of an object of ``mass`` (kg; None: by density)."""
         return TrialSettings(camera=self.camera, grasp_samples=self.grasp_samples, max_attempts=self.max_attempts,
                              log_rate=self.log_rate, scene=trial_scene_config(self.density, mass, physics),
-                             ranking=self.ranking, standoff=self.standoff_mm / 1000.0)
+                             ranking=self.ranking, standoff=self.standoff_mm / 1000.0,
+                             observed_points=self.observed_points)
 
     def record(self) -> dict[str, Any]:
         """The settings as plain values, for the trial logs' metadata."""

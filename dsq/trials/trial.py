@@ -128,6 +128,10 @@ class TrialSettings:
     #: How far (m) a grasp may back off along its approach to clear the table
     #: (:func:`dsq.grasp.planner.back_off`): the ``grasp.standoff_mm`` param.
     standoff: float = 0.0
+    #: Whether the DSQ planner keeps the observed points out of the hand for an estimated shape
+    #: (:class:`dsq.grasp.selection.UnionGeometry`; never for ``gt``): the
+    #: ``grasp.observed_points`` param.
+    observed_points: bool = False
 
 
 @dataclass
@@ -460,7 +464,9 @@ def _estimate_and_plan(method: str, view: _View, true_parts: Sequence[DSQ], sett
         grasps = POINT_PLANNERS[method](points, view.table_point, view.table_normal, rng, viewpoint=view.viewpoint,
                                         settings=planner) if len(points) else []
     else:
-        grasps = plan_grasps(dsqs, view.table_point, view.table_normal, rng, settings=planner) if dsqs else []
+        observed = points if settings.observed_points and REGISTRY[method].kind != "truth" else None
+        grasps = plan_grasps(dsqs, view.table_point, view.table_normal, rng, settings=planner,
+                             observed=observed) if dsqs else []
     outcome.plan_ms, outcome.candidates = 1000.0 * (time.perf_counter() - began), len(grasps)
     return view, grasps
 
