@@ -101,7 +101,7 @@ estimate:
         fitness_distance: 0.03, iterations: 30}
 
 evaluate:
-  views_per_object: 2
+  views_per_object: 1
   iou_resolution: 64
   # Primitive samples fitted as one torch batch by the whole-cloud optimisation.
   optim_batch: 32

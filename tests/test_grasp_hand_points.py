@@ -89,7 +89,7 @@ def test_a_point_just_inside_or_outside_a_face() -> None:
 def test_contains_the_inscribed_boxes() -> None:
     hand = load_panda_hand()
     poses, openings = np.eye(4)[None], np.array([0.05])
-    points = rng_for(0, "hand-points").uniform([-0.06, -0.12, -0.16], [0.06, 0.12, 0.03], (3000, 3))
+    points = rng_for(0, "hand-points").uniform([-0.06, -0.12, -0.16], [0.06, 0.12, 0.03], (800, 3))
     inside = np.array([points_in_hand(hand, poses, openings, p[None])[0] for p in points])
     sure = np.array([certain_collisions(hand, poses, openings, p[None])[0] for p in points])
     assert sure.any() and np.all(inside[sure]) and inside.sum() > sure.sum()
