@@ -79,7 +79,7 @@ the table and the fingertips, 8.75 mm further down, reach into it. The pad is 17
 along the approach, so the gripper can back off along its approach and still touch the same
 contacts nearer the fingertips: :func:`back_off` raises each candidate that reaches into the
 table by the least that clears it, when that is at most ``standoff`` (m), and leaves the rest
-as they are. :data:`MAX_STANDOFF` (4.4 mm, a quarter of the pad: the contacts stay on the
+as they are. :data:`MAX_STANDOFF` (4.375 mm, a quarter of the pad: the contacts stay on the
 pad's middle half) is what the trials use (``grasp.standoff_mm``); the library's default is 0,
 the thesis's planner.
 
