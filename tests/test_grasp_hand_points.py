@@ -104,3 +104,13 @@ def test_hand_reach_bounds_every_vertex() -> None:
     for opening in (0.0, hand.max_opening):
         for vertices in hand.link_vertices(np.eye(4)[None], np.array([opening])):
             assert np.linalg.norm(vertices[0], axis=1).max() <= reach + 1e-12
+
+
+def test_within_reach_keeps_the_points_the_hand_can_touch() -> None:
+    from dsq.grasp.hand_points import within_reach
+
+    hand = load_panda_hand()
+    reach = hand_reach(hand)
+    around = np.array([[0.0, 0.0, 0.0], [0.05, 0.05, 0.05]])
+    points = np.array([[0.05 + reach - 1e-6, 0.0, 0.0], [0.05 + reach + 1e-6, 0.0, 0.0], [-reach, -reach, -reach]])
+    np.testing.assert_array_equal(within_reach(points, around, hand), points[[0, 2]])

@@ -103,14 +103,10 @@ class ObstacleGeometry(PlannerGeometry):
 
     def __init__(self, base: PlannerGeometry, own_points: np.ndarray, obstacle_points: np.ndarray, hand: Any,
                  colliders: Sequence[Any] = ()) -> None:
-        from dsq.grasp.hand_points import PointCells, hand_reach
+        from dsq.grasp.hand_points import PointCells, within_reach
 
         self.base = base
-        reach = hand_reach(hand)
-        own = np.asarray(own_points, dtype=np.float64).reshape(-1, 3)
-        lo, hi = own.min(axis=0) - reach, own.max(axis=0) + reach
-        points = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
-        self.obstacle_points = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        self.obstacle_points = within_reach(obstacle_points, own_points, hand)
         self._cells = PointCells.of(self.obstacle_points)
         self.colliders = list(colliders)
 

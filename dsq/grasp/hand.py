@@ -274,8 +274,9 @@ def _link_models(hand: PandaHand) -> tuple[fcl.BVHModel, ...]:
 
 
 @functools.cache
-def _link_planes(hand: PandaHand) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
-    """Face planes (normals (f, 3), offsets (f,)) of the palm and finger hulls, once per hand."""
+def link_planes(hand: PandaHand) -> tuple[tuple[np.ndarray, np.ndarray], ...]:
+    """Face planes (unit outward normals (f, 3), offsets (f,); inside iff normals · x <=
+    offsets) of the palm and finger hulls, each in its link's frame, once per hand."""
     return tuple(_planes(m) for m in hand.links)
 
 
@@ -291,7 +292,7 @@ class MeshCollider:
         vertices = np.asarray(vertices, dtype=np.float64)
         self._object = fcl.CollisionObject(_bvh(vertices, faces), fcl.Transform())
         self._links = [fcl.CollisionObject(model, fcl.Transform()) for model in _link_models(self.hand)]
-        self._planes = _link_planes(self.hand)
+        self._planes = link_planes(self.hand)
         self._bounds = np.stack([vertices.min(axis=0), vertices.max(axis=0)])  # (2, 3) AABB
 
     def _contained(self, transforms: np.ndarray, link_vertices: list[np.ndarray]) -> np.ndarray:

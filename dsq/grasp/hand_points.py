@@ -22,9 +22,9 @@ from dataclasses import dataclass
 
 import numpy as np
 
-from dsq.grasp.hand import PandaHand
+from dsq.grasp.hand import PandaHand, link_planes
 
-__all__ = ["CELL", "POINT_TOLERANCE", "PointCells", "hand_reach", "points_in_hand"]
+__all__ = ["CELL", "POINT_TOLERANCE", "PointCells", "hand_reach", "points_in_hand", "within_reach"]
 
 #: Side (m) of the cells the points are bucketed in. Any side gives the same answers; this
 #: one, half a finger's width, was the fastest of 3–20 mm on the scene benchmark's frames
@@ -78,22 +78,20 @@ class PointCells:
 
 
 @functools.cache
-def _link_planes(hand: PandaHand) -> tuple[tuple[np.ndarray, np.ndarray, np.ndarray], ...]:
-    """Per link (palm, left, right), in the link's frame: its hull's unit face normals (f, 3),
-    their offsets (f,) (inside: normals · p <= offsets) and its bounding box (2, 3)."""
-    out = []
-    for mesh in hand.links:
-        normals = np.asarray(mesh.face_normals, dtype=np.float64)
-        offsets = np.einsum("fi,fi->f", normals, np.asarray(mesh.triangles)[:, 0])
-        out.append((normals, offsets, np.asarray(mesh.bounds, dtype=np.float64)))
-    return tuple(out)
-
-
-@functools.cache
 def hand_reach(hand: PandaHand) -> float:
     """How far (m) from the gripper origin any point of the hand can be, fingers fully open."""
     vertices = hand.link_vertices(np.eye(4)[None], np.array([hand.max_opening]))
     return float(max(np.linalg.norm(v[0], axis=1).max() for v in vertices))
+
+
+def within_reach(points: np.ndarray, around: np.ndarray, hand: PandaHand) -> np.ndarray:
+    """The rows of ``points`` (m, 3) inside the box of ``around`` (k, 3) grown by
+    :func:`hand_reach`: the only ones the hand can touch while it grasps what ``around`` spans."""
+    points = np.asarray(points, dtype=np.float64).reshape(-1, 3)
+    around = np.asarray(around, dtype=np.float64).reshape(-1, 3)
+    reach = hand_reach(hand)
+    lo, hi = around.min(axis=0) - reach, around.max(axis=0) + reach
+    return points[np.all((points >= lo) & (points <= hi), axis=1)]
 
 
 def _ragged_ranges(starts: np.ndarray, counts: np.ndarray) -> np.ndarray:
@@ -124,8 +122,9 @@ def points_in_hand(hand: PandaHand, poses: np.ndarray, openings: np.ndarray, poi
             todo = np.flatnonzero(~done)
             if todo.size == 0:
                 break
-            normals, offsets, bounds = _link_planes(hand)[link]
+            normals, offsets = link_planes(hand)[link]
             offsets = offsets - tolerance
+            bounds = hand.links[link].bounds
             rot_t = transforms[todo, link, :3, :3].transpose(0, 2, 1)  # (g, 3, 3) world → link
             shift = rot_t @ transforms[todo, link, :3, 3, None]  # (g, 3, 1)
             local = (rot_t.reshape(-1, 3) @ centres_t).reshape(len(todo), 3, -1) - shift  # (g, 3, c)

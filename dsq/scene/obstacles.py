@@ -21,7 +21,7 @@ from typing import Sequence
 import numpy as np
 
 from dsq.grasp.hand import ObjectCollider, PandaHand
-from dsq.grasp.hand_points import PointCells, hand_reach, points_in_hand
+from dsq.grasp.hand_points import PointCells, points_in_hand, within_reach
 from dsq.grasp.selection import UnionGeometry
 from dsq.shape.primitive import DSQ
 
@@ -40,10 +40,7 @@ class SceneGeometry(UnionGeometry):
         super().__init__(dsqs, mesh_resolution, observed)
         # Only the points within the hand's reach of the object's box can touch the hand.
         vertices = np.concatenate([np.asarray(m.vertices) for m in self.meshes])
-        reach = hand_reach(hand)
-        lo, hi = vertices.min(axis=0) - reach, vertices.max(axis=0) + reach
-        points = np.asarray(obstacle_points, dtype=np.float64).reshape(-1, 3)
-        self.obstacle_points = points[np.all((points >= lo) & (points <= hi), axis=1)]
+        self.obstacle_points = within_reach(obstacle_points, vertices, hand)
         self._cells = PointCells.of(self.obstacle_points)
         self.obstacles = list(obstacles)
 
