@@ -358,6 +358,7 @@ stages:
       - dsq/data/samples.py
       - dsq/data/settings.py
       - dsq/estimate/__init__.py
+      - dsq/estimate/evidence.py
       - dsq/estimate/hypotheses.py
       - dsq/estimate/optimisation.py
       - dsq/estimate/recognition.py

@@ -13,7 +13,8 @@ the tube's centre line is moved away from the camera by one tube radius.
 
 :func:`refine_with_hypotheses` refines the network's union and, for every part whose points look
 like an arc, the union with that part replaced by its tube, all in one batch
-(:func:`dsq.estimate.visibility.refine_runs`). A part takes the tube only where that run's data terms
+(:func:`dsq.estimate.visibility.refine_runs`; :func:`refine_objects` does so for several objects in one
+batch). A part takes the tube only where that run's data terms
 (surface, free space, silhouette, and the table where it is known) come out lower than those of the network's run. The prior
 is left out of this comparison because each run is anchored to its own start.
 """
@@ -31,12 +32,12 @@ from dsq.estimate.visibility import (
     REFINE_STEPS,
     ViewEvidence,
     VisibilityWeights,
-    refine_runs,
+    refine_many,
     view_evidence,
 )
 from dsq.shape.primitive import DSQ
 
-__all__ = ["ArcFit", "fit_arc", "tube_hypothesis", "refine_with_hypotheses"]
+__all__ = ["ArcFit", "fit_arc", "tube_hypothesis", "refine_with_hypotheses", "ObjectView", "refine_objects"]
 
 #: Fewest points for which a circle fit is tried.
 MIN_ARC_POINTS = 20
@@ -150,18 +151,50 @@ def refine_with_hypotheses(points: np.ndarray, labels: np.ndarray, dsqs: Sequenc
     if not dsqs:
         return []
     evidence = view_evidence(points, viewpoint, table=table) if evidence is None else evidence
+    return refine_objects([ObjectView(points, labels, dsqs, viewpoint, evidence)], steps, lr, weights, tubes)[0]
+
+
+@dataclass(frozen=True)
+class ObjectView:
+    """One object to refine: its ``points`` (n, 3) and their part ``labels`` (n,), its start
+    ``dsqs`` (one per label, sorted label order), the ``viewpoint`` (3,) and the view's
+    ``evidence`` (:func:`~dsq.estimate.visibility.view_evidence`), all in the cloud's frame."""
+
+    points: np.ndarray
+    labels: np.ndarray
+    dsqs: Sequence[DSQ]
+    viewpoint: np.ndarray
+    evidence: ViewEvidence
+
+
+def _alternatives(view: ObjectView, tubes: bool) -> tuple[list[list[DSQ]], list[int]]:
+    """The unions to refine for ``view``: the network's first, then one per part whose points
+    cover an arc with that part replaced by its tube; and the index of each replaced part."""
+    dsqs = list(view.dsqs)
     runs, replaced = [dsqs], []
     if tubes:
-        for index, part in enumerate(np.unique(labels)):
-            tube = tube_hypothesis(points[labels == part], viewpoint, dsqs[index].label)
+        for index, part in enumerate(np.unique(view.labels)):
+            tube = tube_hypothesis(view.points[view.labels == part], view.viewpoint, dsqs[index].label)
             if tube is not None:
                 runs.append(dsqs[:index] + [tube] + dsqs[index + 1:])
                 replaced.append(index)
-    refined, data = refine_runs(runs, evidence, steps, lr, weights)
-    chosen = list(refined[0])
-    for run, index in enumerate(replaced, start=1):
-        if data[run] < data[0]:
-            chosen[index] = refined[run][index]
-    for original, dsq in zip(dsqs, chosen):
-        dsq.label, dsq.score = original.label, original.score
-    return chosen
+    return runs, replaced
+
+
+def refine_objects(views: Sequence[ObjectView], steps: int = REFINE_STEPS, lr: float = REFINE_LR,
+                   weights: VisibilityWeights = VisibilityWeights(), tubes: bool = True) -> list[list[DSQ]]:
+    """:func:`refine_with_hypotheses` of several objects (:class:`ObjectView`, e.g. the objects
+    of one scene) in one batch (:func:`dsq.estimate.visibility.refine_many`): each object's
+    refined DSQs, as it gets them alone (to float32 rounding). Labels and scores are kept."""
+    alternatives = [_alternatives(view, tubes) for view in views]
+    results = refine_many([(runs, view.evidence) for view, (runs, _) in zip(views, alternatives)], steps, lr, weights)
+    chosen_all = []
+    for view, (_, replaced), (refined, data) in zip(views, alternatives, results):
+        chosen = list(refined[0])
+        for run, index in enumerate(replaced, start=1):
+            if data[run] < data[0]:
+                chosen[index] = refined[run][index]
+        for original, dsq in zip(view.dsqs, chosen):
+            dsq.label, dsq.score = original.label, original.score
+        chosen_all.append(chosen)
+    return chosen_all

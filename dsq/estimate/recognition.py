@@ -16,7 +16,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass
 from pathlib import Path
-from typing import Any
+from typing import Any, Sequence
 
 import numpy as np
 import torch
@@ -81,43 +81,60 @@ class Recogniser:
         fit = {name: net.to(dev).eval() for name, net in members.items()}
         return cls(seg.to(dev).eval(), seg_points, fit, fit_points, noise, dev, seed=seed)
 
-    @torch.no_grad()
     def segment(self, points: np.ndarray) -> np.ndarray:
         """Part label (n,) int64 of every point of ``points`` (n, 3), small parts merged."""
-        rng = rng_for(self.seed, "recognise-seg", len(points))
-        canonical, source, _ = canonicalise(points, self.seg_points, rng, self.upsample_noise)
-        logits = self.seg(torch.from_numpy(canonical)[None].to(self.device))[0]
-        sampled_labels = logits.argmax(-1).cpu().numpy()
-        # Every input point takes the label of its nearest resampled point.
-        _, nearest = cKDTree(points[source]).query(points)
-        labels = sampled_labels[nearest]
-        return merge_small_parts(points, labels, self.min_part_points)
+        return self.segment_many([points])[0]
 
     @torch.no_grad()
+    def segment_many(self, clouds: Sequence[np.ndarray]) -> list[np.ndarray]:
+        """:meth:`segment` of every cloud (n_i, 3) of ``clouds``, in one batch of the network."""
+        batch, sources = [], []
+        for points in clouds:
+            rng = rng_for(self.seed, "recognise-seg", len(points))
+            canonical, source, _ = canonicalise(points, self.seg_points, rng, self.upsample_noise)
+            batch.append(canonical)
+            sources.append(source)
+        logits = self.seg(torch.from_numpy(np.stack(batch)).to(self.device))
+        sampled = logits.argmax(-1).cpu().numpy()
+        labels = []
+        for points, source, sampled_labels in zip(clouds, sources, sampled):
+            # Every input point takes the label of its nearest resampled point.
+            _, nearest = cKDTree(points[source]).query(points)
+            labels.append(merge_small_parts(points, sampled_labels[nearest], self.min_part_points))
+        return labels
+
     def fit_parts(self, points: np.ndarray, labels: np.ndarray) -> list[DSQ]:
         """One DSQ per label of ``labels`` (n,), in the frame of ``points`` (n, 3)."""
-        parts = np.unique(labels)
-        batch, transforms, observed = [], [], []
-        for part in parts:
-            visible = points[labels == part]
-            rng = rng_for(self.seed, "recognise-fit", int(part), len(visible))
-            canonical, _, transform = canonicalise(visible, self.fit_points, rng, self.upsample_noise)
-            batch.append(canonical)
-            transforms.append(transform)
-            observed.append(apply_transform(transform, visible))
+        return self.fit_parts_many([points], [labels])[0]
+
+    @torch.no_grad()
+    def fit_parts_many(self, clouds: Sequence[np.ndarray], labels: Sequence[np.ndarray]) -> list[list[DSQ]]:
+        """:meth:`fit_parts` of every cloud (n_i, 3) of ``clouds`` with its labels (n_i,), all
+        parts of all clouds in one batch of the network."""
+        batch, transforms, observed, owners, names = [], [], [], [], []
+        for cloud, (points, part_labels) in enumerate(zip(clouds, labels)):
+            for part in np.unique(part_labels):
+                visible = points[part_labels == part]
+                rng = rng_for(self.seed, "recognise-fit", int(part), len(visible))
+                canonical, _, transform = canonicalise(visible, self.fit_points, rng, self.upsample_noise)
+                batch.append(canonical)
+                transforms.append(transform)
+                observed.append(apply_transform(transform, visible))
+                owners.append(cloud)
+                names.append(f"part{int(part)}")
         pts = torch.from_numpy(np.stack(batch)).to(self.device)
         outs = [net(pts) for net in self.fit.values()]
         scores = torch.stack([surface_radial_distance(pts, p, q).mean(-1) for p, q in outs])
         pick = scores.argmin(0).cpu().numpy()
-        dsqs = []
-        for i, part in enumerate(parts):
+        dsqs: list[list[DSQ]] = [[] for _ in clouds]
+        for i, owner in enumerate(owners):
             params, pose = (t[i].double().cpu().numpy() for t in outs[pick[i]])
-            canonical_dsq = DSQ(params, pose, label=f"part{int(part)}")
+            canonical_dsq = DSQ(params, pose, label=names[i])
             obs = torch.from_numpy(observed[i])[None]
             score = float(surface_radial_distance(obs, torch.from_numpy(params)[None], torch.from_numpy(pose)[None]).mean())
             dsq = canonical_dsq.transformed(invert_transform(transforms[i]))
             dsq.score = score
-            dsqs.append(dsq)
+            dsqs[owner].append(dsq)
         return dsqs
 
     def refine(self, points: np.ndarray, labels: np.ndarray, dsqs: list[DSQ], viewpoint: np.ndarray,
@@ -129,17 +146,23 @@ class Recogniser:
         ``evidence``: the view's :func:`~dsq.estimate.visibility.view_evidence` when the caller
         has it (None: built here from :attr:`seed` and ``table``, the
         :class:`~dsq.estimate.table.TablePlane` the object rests on, same frame; None: unknown)."""
-        from dsq.estimate.hypotheses import refine_with_hypotheses
         from dsq.estimate.visibility import view_evidence
 
         if evidence is None:
             evidence = view_evidence(points, viewpoint, seed=self.seed, table=table)
-        refined = refine_with_hypotheses(points, labels, dsqs, viewpoint,
-                                         self.refine_steps if steps is None else steps,
-                                         self.refine_lr if lr is None else lr, tubes=self.tube_hypotheses,
-                                         evidence=evidence)
-        for part, dsq in zip(np.unique(labels), refined):
-            dsq.score = part_score(points[labels == part], dsq)
+        return self._refine_views([(points, labels, dsqs, viewpoint, evidence)], steps, lr)[0]
+
+    def _refine_views(self, views: Sequence[tuple[np.ndarray, np.ndarray, list[DSQ], np.ndarray, Any]],
+                      steps: int | None = None, lr: float | None = None) -> list[list[DSQ]]:
+        """:meth:`refine` of several (points, labels, dsqs, viewpoint, evidence) in one batch."""
+        from dsq.estimate.hypotheses import ObjectView, refine_objects
+
+        refined = refine_objects([ObjectView(*view) for view in views],
+                                 self.refine_steps if steps is None else steps,
+                                 self.refine_lr if lr is None else lr, tubes=self.tube_hypotheses)
+        for (points, labels, _, _, _), dsqs in zip(views, refined):
+            for part, dsq in zip(np.unique(labels), dsqs):
+                dsq.score = part_score(points[labels == part], dsq)
         return refined
 
     def recognise(self, points: np.ndarray, viewpoint: np.ndarray | None = None,
@@ -148,12 +171,35 @@ class Recogniser:
         ``viewpoint`` (3,), where the sensor was in that frame, refined to agree with the view,
         and with ``table`` (a :class:`~dsq.estimate.table.TablePlane`, same frame) also to rest on
         that plane. Without a viewpoint the table is not used (there is no refinement)."""
-        points = np.asarray(points, dtype=np.float64)
-        labels = self.segment(points)
-        dsqs = self.fit_parts(points, labels)
-        if viewpoint is None or self.refine_steps == 0:
+        return self.recognise_many([points], [viewpoint], [table])[0]
+
+    def recognise_many(self, clouds: Sequence[np.ndarray], viewpoints: Sequence[np.ndarray | None] | None = None,
+                       tables: Sequence[TablePlane | None] | None = None) -> list[list[DSQ]]:
+        """:meth:`recognise` of several objects (e.g. the objects of one scene), each cloud
+        (n_i, 3) with its viewpoint (3,) and table (or None), in one batch per step: the
+        networks see every cloud at once and the refinements descend together
+        (:func:`dsq.estimate.hypotheses.refine_objects`), which costs little more than one
+        object. Each object's estimate is the one :meth:`recognise` gives it alone, to float32
+        rounding."""
+        from dsq.estimate.visibility import view_evidence
+
+        clouds = [np.asarray(points, dtype=np.float64) for points in clouds]
+        if not clouds:
+            return []
+        viewpoints = [None] * len(clouds) if viewpoints is None else list(viewpoints)
+        tables = [None] * len(clouds) if tables is None else list(tables)
+        if not len(viewpoints) == len(tables) == len(clouds):
+            raise ValueError("recognise_many: one viewpoint and one table (or None) per cloud")
+        labels = self.segment_many(clouds)
+        dsqs = self.fit_parts_many(clouds, labels)
+        if self.refine_steps == 0:
             return dsqs
-        return self.refine(points, labels, dsqs, viewpoint, table=table)
+        seen = [i for i, viewpoint in enumerate(viewpoints) if viewpoint is not None]
+        views = [(clouds[i], labels[i], dsqs[i], viewpoints[i],
+                  view_evidence(clouds[i], viewpoints[i], seed=self.seed, table=tables[i])) for i in seen]
+        for i, refined in zip(seen, self._refine_views(views)):
+            dsqs[i] = refined
+        return dsqs
 
 
 def part_score(points: np.ndarray, dsq: DSQ) -> float:

@@ -25,7 +25,8 @@ scale-free (distances divided by the cloud's RMS radius L):
 - **prior**: squared distance, in the network's normalised output space, to the start.
 
 :func:`refine_union` descends on all of them with Adam, all parts of a union at once
-(:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.estimate.hypotheses`);
+(:func:`refine_runs`: several alternative unions in one batch, see :mod:`dsq.estimate.hypotheses`;
+:func:`refine_many`: the runs of several views, several objects of a scene, in one batch);
 :func:`fit_with_visibility` is the optimisation baseline (several starts, one batch) with the
 visibility terms added. Everything is deterministic: the samples are drawn by a generator
 seeded with 0, and the descent has no randomness.
@@ -33,23 +34,31 @@ seeded with 0, and the descent has no randomness.
 
 from __future__ import annotations
 
-from dataclasses import dataclass, field
-from typing import Any, Sequence
+from dataclasses import dataclass
+from typing import Sequence
 
 import numpy as np
 import torch
-from scipy.spatial import cKDTree
 
-from dsq.cloud.frames import apply_transform, canonical_frame, invert_transform
-from dsq.cloud.viewpoint import ViewpointError, check_viewpoint
-from dsq.estimate.table import TablePlane
-from dsq.nets.sdsfn import decode, encode
-from dsq.seeding import rng_for
+from dsq.cloud.frames import invert_transform
+from dsq.cloud.viewpoint import ViewpointError
+from dsq.estimate.evidence import (
+    FREE_MARGIN,
+    SILHOUETTE_TOLERANCE,
+    RunEvidence,
+    ViewEvidence,
+    canonical_plane,
+    view_evidence,
+    with_completion,
+)
+from dsq.nets.sdsfn import A_MIN, decode, encode
 from dsq.shape.deformation import deform, undeform
 from dsq.shape.implicit import from_canonical, radial_distance, surface_radius, to_canonical
 from dsq.shape.primitive import DSQ
 
 __all__ = [
+    "FREE_MARGIN",
+    "SILHOUETTE_TOLERANCE",
     "ViewpointError",
     "VisibilityWeights",
     "ViewEvidence",
@@ -64,17 +73,11 @@ __all__ = [
     "REFINE_STEPS",
     "REFINE_LR",
     "refine_runs",
+    "refine_many",
     "refine_union",
     "fit_with_visibility",
 ]
 
-#: Free-space samples start this far (m) in front of each hit point: three standard deviations
-#: of the render's axial depth noise at 0.6 m (1.3 mm, docs/rendering.md), so that noise alone
-#: does not put a free-space sample inside the true shape.
-FREE_MARGIN = 0.004
-#: How far, in pixel spacings (the median distance between neighbouring observed points in the
-#: image), a projected surface point may fall from the nearest observed pixel.
-SILHOUETTE_TOLERANCE = 2.5
 #: Signed distance of points that are past a taper's tip (outside by construction).
 _OUTSIDE = 1.0
 #: Adam steps and learning rate of the refinement. 14 steps at 0.014 score 0.827 on the
@@ -96,125 +99,6 @@ class VisibilityWeights:
     prior: float = 0.3
     table: float = 1.0
     completion: float = 1.0
-
-
-@dataclass
-class ViewEvidence:
-    """What one view says about the object, in the cloud's canonical (PCA) frame.
-
-    ``observed`` (n, 3) points on the surface; ``free`` (m, 3) samples in front of observed
-    points; ``camera`` (3,) the viewpoint and ``axes`` (3, 3) the rows of the camera frame
-    (z along the view); ``image`` (p, 2) every observed point's image position (x/z, y/z) and
-    ``tolerance`` how far from them (same units) a projection may fall; ``frame`` (4, 4)
-    canonical-from-input transform; ``scale`` the RMS radius L (m) of the cloud; ``table``
-    the support plane n·x + d = 0 as its unit normal n (3,) and offset d (m), or None when it
-    is unknown; ``completion`` samples (a, 3) a shape completion says are filled and (b, 3)
-    around them it says are empty (:func:`with_completion`), or None. Everything in the
-    canonical frame.
-    """
-
-    observed: torch.Tensor
-    free: torch.Tensor
-    camera: torch.Tensor
-    axes: torch.Tensor
-    image: np.ndarray
-    tolerance: float
-    frame: np.ndarray
-    scale: float
-    counts: dict[str, int] = field(default_factory=dict)
-    table: tuple[torch.Tensor, float] | None = None
-    completion: tuple[torch.Tensor, torch.Tensor] | None = None
-    _tree: cKDTree | None = None
-
-    @property
-    def tree(self) -> cKDTree:
-        """A k-d tree of :attr:`image` (built once)."""
-        if self._tree is None:
-            self._tree = cKDTree(self.image)
-        return self._tree
-
-
-def _camera_axes(direction: np.ndarray) -> np.ndarray:
-    """Rows x, y, z of a camera frame whose z is ``direction`` (3,), unit."""
-    z = direction / np.linalg.norm(direction)
-    helper = np.eye(3)[int(np.argmin(np.abs(z)))]
-    x = np.cross(helper, z)
-    x /= np.linalg.norm(x)
-    return np.stack([x, np.cross(z, x), z])
-
-
-def view_evidence(points: np.ndarray, viewpoint: np.ndarray, observed: int = 192, rays: int = 64,
-                  depths: int = 5, margin: float = FREE_MARGIN, seed: int = 0,
-                  table: TablePlane | None = None) -> ViewEvidence:
-    """The evidence of one view of ``points`` (n, 3) seen from ``viewpoint`` (3,), same frame.
-
-    ``observed`` surface points and ``rays`` free-space rays are drawn from the cloud, with
-    ``depths`` free-space samples per ray from ``margin`` in front of the hit point over the
-    object's size (the cloud's largest extent). The draws come from ``rng_for(seed)``: the
-    evidence of a cloud depends on the cloud and the seed alone. ``table``: the plane the
-    object rests on, same frame (checked by the caller, :func:`dsq.estimate.table.check_table`);
-    it adds the table term. The draws do not depend on it.
-    """
-    points = np.asarray(points, dtype=np.float64)
-    viewpoint = check_viewpoint(points, viewpoint)
-    rng = rng_for(seed)
-    size = float(np.ptp(points, axis=0).max())
-    depth = np.linalg.norm(points - viewpoint, axis=1)
-    obs = points[rng.choice(len(points), size=min(observed, len(points)), replace=False)]
-
-    pick = rng.choice(len(points), size=min(rays, len(points)), replace=False)
-    unit = (points[pick] - viewpoint) / depth[pick, None]
-    offsets = margin + np.linspace(0.0, 1.0, depths) * size
-    back = np.clip(depth[pick, None] - offsets[None, :], 0.0, None)  # (r, depths)
-    free = viewpoint + unit[:, None, :] * back[..., None]
-
-    frame = canonical_frame(points)
-    camera = apply_transform(frame, viewpoint[None])[0]
-    axes = _camera_axes(apply_transform(frame, points).mean(axis=0) - camera)
-    local = (apply_transform(frame, points) - camera) @ axes.T
-    image = local[:, :2] / local[:, 2:3]
-    pixel = float(np.median(cKDTree(image).query(image, k=2)[0][:, 1]))
-
-    # float32: the descent is several times faster than in float64, and a micrometre is plenty.
-    def tensor(x: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(x, dtype=np.float32))
-
-    centred = points - points.mean(axis=0)
-    scale = max(float(np.sqrt((centred * centred).sum(-1).mean())), 1e-3)
-    evidence = ViewEvidence(tensor(apply_transform(frame, obs)), tensor(apply_transform(frame, free.reshape(-1, 3))),
-                            tensor(camera), tensor(axes), image, SILHOUETTE_TOLERANCE * pixel, frame, scale)
-    evidence.counts = {"observed": len(obs), "free": len(pick) * depths, "image": len(image)}
-    if table is not None:
-        normal, offset = canonical_plane(table, frame)
-        evidence.table = (tensor(normal), offset)
-    return evidence
-
-
-def with_completion(evidence: ViewEvidence, completion: Any, samples: int = 256,
-                    seed: int = 0) -> ViewEvidence:
-    """``evidence`` with the completion term's samples, for ``completion`` a
-    :class:`dsq.completion.completer.ShapeCompletion` (anything with its ``bounds()`` and
-    ``occupancy(points)``): ``samples`` points drawn uniformly in the completion's bounds (``rng_for(seed, "completion-term")``), split by its occupancy into
-    filled and empty ones (the evidence itself is not changed; a new one shares its tensors)."""
-    from dataclasses import replace
-
-    lo, hi = completion.bounds()
-    points = rng_for(seed, "completion-term").uniform(lo, hi, size=(samples, 3))
-    filled = completion.occupancy(points)
-
-    def tensor(x: np.ndarray) -> torch.Tensor:
-        return torch.from_numpy(np.ascontiguousarray(apply_transform(evidence.frame, x), dtype=np.float32))
-
-    out = replace(evidence, completion=(tensor(points[filled]), tensor(points[~filled])))
-    out.counts = {**evidence.counts, "completion_filled": int(filled.sum()), "completion_empty": int((~filled).sum())}
-    return out
-
-
-def canonical_plane(table: TablePlane, frame: np.ndarray) -> tuple[np.ndarray, float]:
-    """The unit normal (3,) and offset of ``table`` in the frame x' = R x + t of ``frame`` (4, 4):
-    n' = R n and d' = d − n'·t, so that n'·x' + d' = n·x + d (a rotation keeps n unit)."""
-    normal = frame[:3, :3] @ table.normal
-    return normal, float(table.offset - normal @ frame[:3, 3])
 
 
 #: The superquadric angles of the silhouette term's surface points: 12 latitudes × 24 longitudes.
@@ -242,22 +126,45 @@ def surface_grid(params: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
 def silhouette_gap(points: torch.Tensor, evidence: ViewEvidence) -> torch.Tensor:
     """How far (m, at each point's depth) points (..., 3) project outside the observed pixels
     plus the tolerance: (...,), 0 on or near the silhouette's inside."""
-    local = (points - evidence.camera) @ evidence.axes.T
+    local = (points - evidence.camera) @ evidence.axes.transpose(-1, -2)
     depth = local[..., 2].clamp_min(1e-3)
     uv = local[..., :2] / depth[..., None]
-    _, index = evidence.tree.query(uv.detach().reshape(-1, 2).numpy())
-    nearest = torch.from_numpy(evidence.image[index].astype(np.float32)).reshape(uv.shape).to(uv.dtype)
+    nearest = evidence.nearest_pixels(uv)
     gap = torch.sqrt((uv - nearest).pow(2).sum(-1) + 1e-12)
     return torch.relu(gap - evidence.tolerance) * depth
 
 
+def _per_part(points: torch.Tensor, runs: int, parts: int) -> torch.Tensor:
+    """``points`` shared by every run (m, 3), or one set per run (R, m, 3), as one set per part
+    of every run: (R · K, m, 3), runs major."""
+    if points.dim() == 2:
+        return points.expand(runs * parts, -1, -1)
+    return points[:, None].expand(-1, parts, -1, -1).reshape(runs * parts, -1, 3)
+
+
+def _mean(values: torch.Tensor, mask: torch.Tensor | None) -> torch.Tensor:
+    """Mean over the last axis of ``values`` (R, M), over the entries ``mask`` (R, M) keeps."""
+    if mask is None:
+        return values.mean(-1)
+    return torch.where(mask, values, torch.zeros_like(values)).sum(-1) / mask.sum(-1)
+
+
+def _outline_mask(part_mask: torch.Tensor | None, points: int) -> torch.Tensor | None:
+    """The real parts ``part_mask`` (R, K) of every run as a mask (R, ``points``) of the runs'
+    surface points, K blocks of ``points`` / K each (:func:`surface_grid`'s order); None: all."""
+    if part_mask is None:
+        return None
+    return part_mask.repeat_interleave(points // part_mask.shape[1], dim=1)
+
+
 def union_signed_distance(points: torch.Tensor, params: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
-    """Signed radial distance (R, m) of ``points`` (m, 3) to unions of K DSQs, params (R, K, 8)
-    and poses (R, K, 4, 4): the minimum over parts of ‖u‖ − r(u) on the undeformed point u,
-    negative inside; points past a taper's tip count as outside."""
+    """Signed radial distance (R, m) of ``points`` (m, 3), or (R, m, 3) one set per union, to
+    unions of K DSQs, params (R, K, 8) and poses (R, K, 4, 4): the minimum over parts of
+    ‖u‖ − r(u) on the undeformed point u, negative inside; points past a taper's tip count as
+    outside."""
     runs, parts = params.shape[:2]
     flat_params, flat_pose = params.reshape(runs * parts, 8), pose.reshape(runs * parts, 4, 4)
-    u, valid = undeform(to_canonical(points.expand(runs * parts, -1, -1), flat_pose), flat_params)
+    u, valid = undeform(to_canonical(_per_part(points, runs, parts), flat_pose), flat_params)
     norm = torch.sqrt((u * u).sum(-1) + 1e-24)
     signed = torch.where(valid, norm - surface_radius(u, flat_params), torch.full_like(norm, _OUTSIDE))
     return signed.reshape(runs, parts, -1).min(dim=1).values
@@ -273,16 +180,19 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
                      ) -> dict[str, torch.Tensor]:
     """The surface, free-space, silhouette, table and completion terms (each (R,)) of unions
     params (R, K, 8), poses (R, K, 4, 4) given in the evidence's canonical frame; the table and
-    completion terms are 0 where the evidence has none."""
+    completion terms are 0 where the evidence has none. ``evidence``: one view's
+    :class:`ViewEvidence`, shared by every run, or a :class:`dsq.estimate.batched.RunEvidence`
+    (one view per run, its padded parts left out of every term)."""
     L = evidence.scale
     runs, parts = params.shape[:2]
-    u, _ = undeform(to_canonical(evidence.observed.expand(runs * parts, -1, -1), pose.reshape(-1, 4, 4)),
+    u, _ = undeform(to_canonical(_per_part(evidence.observed, runs, parts), pose.reshape(-1, 4, 4)),
                     params.reshape(-1, 8))
     delta = radial_distance(u, params.reshape(-1, 8)).reshape(runs, parts, -1).min(dim=1).values / L
     surface = _pseudo_huber(delta).mean(-1)
     free = _pseudo_huber(torch.relu(-union_signed_distance(evidence.free, params, pose) / L)).mean(-1)
     outline = surface_grid(params.reshape(-1, 8), pose.reshape(-1, 4, 4)).reshape(runs, -1, 3)
-    silhouette = _pseudo_huber(silhouette_gap(outline, evidence) / L).mean(-1)
+    mask = _outline_mask(evidence.part_mask, outline.shape[1])
+    silhouette = _mean(_pseudo_huber(silhouette_gap(outline, evidence) / L), mask)
     table = torch.zeros_like(surface) if evidence.table is None else table_term(outline, evidence)
     completion = torch.zeros_like(surface)
     if evidence.completion is not None:
@@ -302,9 +212,11 @@ def table_term(outline: torch.Tensor, evidence: ViewEvidence) -> torch.Tensor:
     reaches only the lowest point, which is the one that should touch."""
     if evidence.table is None:
         raise ValueError("table_term: the evidence has no table")
-    normal, offset = evidence.table
-    height = (outline @ normal.to(outline.dtype) + offset) / evidence.scale  # (R, M)
-    above = _pseudo_huber(torch.relu(-height)).mean(-1)
+    height = evidence.plane_heights(outline) / evidence.scale  # (R, M)
+    mask = _outline_mask(evidence.part_mask, outline.shape[1])
+    above = _mean(_pseudo_huber(torch.relu(-height)), mask)
+    if mask is not None:
+        height = torch.where(mask, height, torch.full_like(height, float("inf")))
     resting = _pseudo_huber(height.min(dim=-1).values)
     return above + resting
 
@@ -315,13 +227,17 @@ def _descend(raw0: torch.Tensor, evidence: ViewEvidence, weights: VisibilityWeig
     """Adam on raw outputs (R, K, 17); returns params (R, K, 8), poses (R, K, 4, 4), the final
     weighted loss (R,) and its data part (R,), the loss without the prior."""
     runs, parts = raw0.shape[:2]
-    scale = torch.full((runs * parts,), evidence.scale, dtype=raw0.dtype)
+    scale = evidence.part_scales(runs, parts, raw0.dtype)
+    mask = evidence.part_mask
 
     def loss_of(r: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor, torch.Tensor, torch.Tensor]:
         params, pose = decode(r.reshape(-1, 17), scale, bending)
         params, pose = params.reshape(runs, parts, 8), pose.reshape(runs, parts, 4, 4)
         terms = visibility_terms(params, pose, evidence)
-        prior = (r - raw0).pow(2).mean(dim=(1, 2))
+        if mask is None:
+            prior = (r - raw0).pow(2).mean(dim=(1, 2))
+        else:  # over the real parts: a padded part never moves from its start
+            prior = (r - raw0).pow(2).sum(-1).sum(-1) / (mask.sum(-1) * r.shape[-1])
         data = (weights.surface * terms["surface"] + weights.free * terms["free"]
                 + weights.silhouette * terms["silhouette"])
         if evidence.table is not None:  # without one the sum is the three terms', bit for bit
@@ -377,6 +293,80 @@ def refine_runs(unions: Sequence[Sequence[DSQ]], evidence: ViewEvidence, steps: 
     refined = [_to_input(params[r], pose[r], evidence.frame, [d.label for d in union], [d.score for d in union])
                for r, union in enumerate(unions)]
     return refined, data.double().numpy()
+
+
+#: Where a padded part sits (m, in every direction of the canonical frame): farther than any
+#: observed or free-space point and than :data:`_OUTSIDE`, so it is never a union's nearest part.
+_PADDING_DISTANCE = 10.0
+
+
+def _padding_raw(scale: float) -> torch.Tensor:
+    """The raw outputs (17,) of a padded part: the smallest sphere, :data:`_PADDING_DISTANCE`
+    away, for a view of RMS radius ``scale``."""
+    params = torch.tensor([[A_MIN, A_MIN, A_MIN, 1.0, 1.0, 0.0, 0.0, 0.0]], dtype=torch.float64)
+    pose = torch.eye(4, dtype=torch.float64)[None].clone()
+    pose[0, :3, 3] = _PADDING_DISTANCE
+    return encode(params, pose, torch.tensor([scale], dtype=torch.float64))[0].float()
+
+
+def refine_many(problems: Sequence[tuple[Sequence[Sequence[DSQ]], ViewEvidence]], steps: int = REFINE_STEPS,
+                lr: float = REFINE_LR, weights: VisibilityWeights = VisibilityWeights()
+                ) -> list[tuple[list[list[DSQ]], np.ndarray]]:
+    """:func:`refine_runs` of several views at once: ``problems`` are (unions, evidence) pairs,
+    each its own alternative unions of the same parts and its view's evidence; returns each
+    problem's (refined unions, data terms (R,)), as :func:`refine_runs` would.
+
+    Views with the same sample counts and the same kind of evidence (table or none) descend in
+    one batch, their unions padded to one part count with a far-away part that no term sees
+    (:class:`~dsq.estimate.evidence.RunEvidence`); the descent is per run, so the result of each
+    problem is the one it has alone, to float32 rounding. A problem alone in its group, or with
+    a completion term, takes :func:`refine_runs` itself."""
+    results: list[tuple[list[list[DSQ]], np.ndarray] | None] = [None] * len(problems)
+    groups: dict[tuple, list[int]] = {}
+    for index, (unions, evidence) in enumerate(problems):
+        if not unions or not unions[0] or evidence.completion is not None:
+            results[index] = refine_runs(unions, evidence, steps, lr, weights)
+            continue
+        key = (len(evidence.observed), len(evidence.free), evidence.table is None)
+        groups.setdefault(key, []).append(index)
+    for members in groups.values():
+        if len(members) == 1:
+            unions, evidence = problems[members[0]]
+            results[members[0]] = refine_runs(unions, evidence, steps, lr, weights)
+            continue
+        for index, result in zip(members, _refine_stacked([problems[i] for i in members], steps, lr, weights)):
+            results[index] = result
+    return results  # type: ignore[return-value]
+
+
+def _refine_stacked(problems: Sequence[tuple[Sequence[Sequence[DSQ]], ViewEvidence]], steps: int, lr: float,
+                    weights: VisibilityWeights) -> list[tuple[list[list[DSQ]], np.ndarray]]:
+    """The unions of several views' problems in one descent (:func:`refine_many`)."""
+    parts = max(len(unions[0]) for unions, _ in problems)
+    raws, masks, run_view = [], [], []
+    for view, (unions, evidence) in enumerate(problems):
+        if any(len(u) != len(unions[0]) for u in unions):
+            raise ValueError("refine_many: every union of a problem needs the same number of parts")
+        flat = [d for union in unions for d in union]
+        own = len(unions[0])
+        params0 = torch.from_numpy(np.stack([np.asarray(d.params, dtype=np.float64) for d in flat]))
+        poses0 = torch.from_numpy(np.stack([evidence.frame @ d.pose for d in flat]))
+        scale = torch.full((len(flat),), evidence.scale, dtype=torch.float64)
+        raw = encode(params0, poses0, scale).reshape(len(unions), own, -1).float()
+        padding = _padding_raw(evidence.scale).expand(len(unions), parts - own, -1)
+        raws.append(torch.cat([raw, padding], dim=1))
+        masks.append(torch.arange(parts)[None].expand(len(unions), -1) < own)
+        run_view += [view] * len(unions)
+    stacked = RunEvidence.stack([evidence for _, evidence in problems], np.array(run_view), torch.cat(masks))
+    params, pose, _, data = _descend(torch.cat(raws), stacked, weights, steps, lr, bending=True)
+    results, first = [], 0
+    for unions, evidence in problems:
+        own, count = len(unions[0]), len(unions)
+        refined = [_to_input(params[first + r, :own], pose[first + r, :own], evidence.frame,
+                             [d.label for d in union], [d.score for d in union]) for r, union in enumerate(unions)]
+        results.append((refined, data[first:first + count].double().numpy()))
+        first += count
+    return results
 
 
 def refine_union(dsqs: Sequence[DSQ], evidence: ViewEvidence, steps: int = REFINE_STEPS,

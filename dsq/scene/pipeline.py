@@ -177,7 +177,8 @@ def complete_scene(segmentation: FrameSegmentation, intrinsics: Intrinsics, reco
     owners = np.full(len(points), -1, dtype=np.int64)
     for k, component in enumerate(segmentation.objects):
         owners[segmentation.components == component] = k
-    dsqs = [recogniser.recognise(points[owners == k], viewpoint, table=table) for k in range(len(segmentation.objects))]
+    count = len(segmentation.objects)
+    dsqs = recogniser.recognise_many([points[owners == k] for k in range(count)], [viewpoint] * count, [table] * count)
     timings["recognise"] = time.perf_counter() - began
     began = time.perf_counter()
     grasps = _plan(dsqs, points, owners, _obstacle_points(segmentation), table, max_grasps, seed)
