@@ -192,15 +192,14 @@ def run_clear_table_stage(params: dict[str, Any], models_dir: Path, out_dir: Pat
         write_json,
     )
     from dsq.environment import run_record
-    from dsq.nets.model_file import load_payload
+    from dsq.nets.model_file import check_model_files
     from dsq.tables import write_csv
 
     settings = BenchmarkSettings.from_params(params, models_dir)
     claim_results_dir(out_dir)  # a user's folder is refused before any work
     check_output_dir(log_dir, "clear_table")
     if _needs_networks(settings.methods):
-        for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
-            load_payload(Path(models_dir) / name, kind)
+        check_model_files(models_dir)
     started = time.perf_counter()
     open_results_dir(out_dir)
     with atomic_dir(log_dir, "clear_table") as logs:

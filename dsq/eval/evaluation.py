@@ -258,7 +258,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     from dsq.eval import tables
     from dsq.eval.external import EXTERNAL_MESHES, external_samples
     from dsq.eval.samples import test_samples
-    from dsq.nets.model_file import load_payload
+    from dsq.nets.model_file import COMPLETION_FILE, RECOGNITION_FILES, check_model_files
     from dsq.render.settings import RenderSettings
     from dsq.tables import write_csv
 
@@ -267,8 +267,7 @@ def run_evaluate_stage(params: dict[str, Any], objects_dir: Path, views_dir: Pat
     backend.check()  # backend ray without Ray: one line, before any work
     render = RenderSettings.from_params(params)
     claim_results_dir(out_dir)  # a user's folder is refused before any work
-    for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting"), ("complete.pt", "completion")):
-        load_payload(models_dir / name, kind)  # a missing or wrong model fails here, before any work
+    check_model_files(models_dir, (*RECOGNITION_FILES, COMPLETION_FILE))  # a missing or wrong model: before any work
     started = time.perf_counter()
     # The tables are the synthesised classes' (training-only classes have no test split anyway).
     samples = [s for s in test_samples(objects_dir, views_dir, settings.seed, settings.views_per_object)

@@ -125,6 +125,20 @@ def load_payload(path: Path, kind: str) -> dict[str, Any]:
     return payload
 
 
+#: The recognition networks' model files in a models folder, with their kinds.
+RECOGNITION_FILES: tuple[tuple[str, str], ...] = (("seg.pt", "segmentation"), ("fit.pt", "fitting"))
+#: The completion network's model file, with its kind.
+COMPLETION_FILE: tuple[str, str] = ("complete.pt", "completion")
+
+
+def check_model_files(models_dir: str | Path, files: tuple[tuple[str, str], ...] = RECOGNITION_FILES) -> None:
+    """Read and check every (file name, kind) of ``files`` in ``models_dir`` with
+    :func:`load_payload`: a stage calls it before any work, so a missing or unusable model is
+    one :class:`ModelError` line and nothing written."""
+    for name, kind in files:
+        load_payload(Path(models_dir) / name, kind)
+
+
 def build_checked(build: Callable[[], torch.nn.Module], state: dict[str, torch.Tensor], path: Path) -> torch.nn.Module:
     """The network ``build()`` makes from a model file's config, with ``state`` loaded.
 

@@ -380,7 +380,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
         write_json,
     )
     from dsq.environment import run_record
-    from dsq.nets.model_file import load_payload
+    from dsq.nets.model_file import check_model_files
     from dsq.tables import write_csv
 
     settings = GraspSettings.from_params(params)
@@ -389,8 +389,7 @@ def run_grasp_stage(params: dict[str, Any], models_dir: Path, out_dir: Path, roo
     claim_results_dir(out_dir)  # a user's folder is refused before any work
     check_output_dir(out_dir / "logs", "grasp")
     if any("networks" in METHODS[m].needs for m in settings.methods):
-        for name, kind in (("seg.pt", "segmentation"), ("fit.pt", "fitting")):
-            load_payload(models_dir / name, kind)
+        check_model_files(models_dir)
     started = time.perf_counter()
     objects = trial_objects(settings, root)
     check_mesh_objects(objects, settings)  # a mesh that cannot rest on the table: one line, nothing written
