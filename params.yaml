@@ -163,7 +163,7 @@ grasp:
 # until the table is clear, `max_failures` failures in a row or `max_rounds` rounds.
 clear_table:
   layouts: [packed, pile]
-  scenes: 10
+  scenes: 20
   # dsqnet_vis (the project's; the issue's sdsfn) is paired against each of the others.
   methods: [dsqnet_vis, gt, hull, obb]
   objects: 5
