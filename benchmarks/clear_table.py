@@ -1,7 +1,8 @@
 """Clear the table: VGN's protocol on the project's simulator (dsq.clutter, docs/clear_table.md).
 
-    python -m benchmarks.clear_table [--params params.yaml] [--scenes 10] [--layout packed|pile|both]
+    python -m benchmarks.clear_table [--params params.yaml] [--scenes 20] [--layout packed|pile|both]
                                      [--methods dsqnet_vis,gt,hull,obb] [--workers 2] [--seed 0]
+                                     [--ranking top_down|weight_aware|torque_only]
                                      [--logs DIR] [--records FILE] [--models DIR]
 
 The same computation as stage ``clear_table`` (:mod:`dsq.clutter.stage`: ``measure`` and
@@ -94,6 +95,8 @@ def _params(args: argparse.Namespace) -> dict[str, Any]:
         section["methods"] = list(_methods(args.methods))
     if args.workers is not None:
         section["workers"] = args.workers
+    if args.ranking is not None:
+        section["ranking"] = args.ranking
     return {**params, "clear_table": section, **({} if args.seed is None else {"seed": args.seed})}
 
 
@@ -112,11 +115,14 @@ def main() -> None:
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--params", type=Path, default=Path("params.yaml"),
                         help="params file whose clear_table section and seed the flags override")
-    parser.add_argument("--scenes", type=int, default=None, help="scenes per layout (small profile: 10)")
+    parser.add_argument("--scenes", type=int, default=None, help="scenes per layout (small profile: 20)")
     parser.add_argument("--layout", choices=("packed", "pile", "both"), default=None)
     parser.add_argument("--methods", default=None, help="comma-separated (small profile: dsqnet_vis,gt,hull,obb)")
     parser.add_argument("--workers", type=int, default=None)
     parser.add_argument("--seed", type=int, default=None)
+    parser.add_argument("--ranking", default=None,
+                        help="the planners' ranking: top_down, weight_aware or torque_only (default the params', "
+                             "else top_down)")
     parser.add_argument("--logs", type=Path, default=None, help="folder for one MCAP per scene and method")
     parser.add_argument("--records", type=Path, default=None, help="write the per-round records here (JSON)")
     parser.add_argument("--models", type=Path, default=None,

@@ -238,13 +238,13 @@ def plan(checked: CheckedCloud, dsqs: list[DSQ], max_grasps: int, seed: int = 0)
     planner's surface samples (``grasp`` uses 0). As in the trials, grasps back off from the
     table up to :data:`dsq.grasp.planner.MAX_STANDOFF` and keep the cloud's points out of the
     hand."""
-    from dsq.grasp.planner import MAX_STANDOFF, PlannerSettings
+    from dsq.grasp.planner import tabletop_settings
     from dsq.grasp.selection import plan_grasps
 
     if checked.support is None:
         raise ValueError("plan needs a cloud checked by check_for_grasp (it has no support plane)")
     return plan_grasps(dsqs, checked.support.point, checked.support.normal, rng_for(seed),
-                       PlannerSettings(max_grasps=max_grasps, standoff=MAX_STANDOFF), observed=checked.points)
+                       tabletop_settings(max_grasps), observed=checked.points)
 
 
 def _load(args: argparse.Namespace, check: Callable[..., CheckedCloud]) -> list[tuple[Path, CheckedCloud]]:

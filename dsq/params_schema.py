@@ -166,6 +166,11 @@ CLUSTER: list[Field] = [
     Field("cluster.address", "str"),
 ]
 
+#: The grasp planners' rankings (``dsq.grasp.planner.RANKINGS``, which a test holds equal) and
+#: the library's default, the thesis's top-down one.
+PLANNER_RANKINGS: tuple[str, ...] = ("top_down", "weight_aware", "torque_only")
+DEFAULT_PLANNER_RANKING = "top_down"
+
 #: The ``estimate`` section: how the registry's methods estimate shapes
 #: (``dsq.estimate.methods.EstimateSettings``), the same in evaluate and in the trials.
 ESTIMATE: list[Field] = [
@@ -220,7 +225,7 @@ GRASP: list[Field] = [
     Field("grasp.density", "float", 10.0, 20_000.0),
     Field("grasp.log_rate", "float", 1.0, 500.0),
     # The planners' ranking in the trials: top_down (the thesis's) or the weight-aware ones.
-    Field("grasp.ranking", "str", choices=("top_down", "weight_aware", "torque_only")),
+    Field("grasp.ranking", "str", choices=PLANNER_RANKINGS),
     # How far (mm) a grasp may back off along its approach to clear the table, the contacts
     # still on the finger pad (dsq.grasp.planner.back_off; 0: not at all).
     Field("grasp.standoff_mm", "float", 0.0, 8.75),
@@ -264,6 +269,8 @@ CLEAR_TABLE: list[Field] = [
     Field("clear_table.max_failures", "int", 1, 100),
     # Worker processes, one scene at a time each (the records do not depend on their number).
     Field("clear_table.workers", "int", 1, 64),
+    # The planners' ranking in the rounds (optional: absent, the library's top_down).
+    Field("clear_table.ranking", "str", choices=PLANNER_RANKINGS),
 ]
 
 REPORT: list[Field] = [
@@ -297,6 +304,7 @@ OPTIONAL_KEYS: tuple[str, ...] = (
     "grasp.ranking",  # the planners' ranking in the trials (dsq.grasp.planner.RANKINGS)
     "grasp.standoff_mm",  # the planners' standoff from the table in the trials (dsq.grasp.planner.back_off)
     "grasp.observed_points",  # the DSQ planner's test of the observed points in the trials
+    "clear_table.ranking",  # the planners' ranking in the clear-the-table rounds (dsq.grasp.planner.RANKINGS)
     # The physics sweep of the grasp stage (dsq.trials.sensitivity checks the values).
     "grasp.sensitivity.methods",
     "grasp.sensitivity.trials_per_object",

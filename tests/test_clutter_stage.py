@@ -53,12 +53,29 @@ def test_the_schema_choices_are_the_codes() -> None:
     ({"max_rounds": 2.5}, "params: 'clear_table.max_rounds' must be an integer in [1, 100], got 2.5"),
     ({"workers": 0}, "params: 'clear_table.workers' = 0 is out of range [1, 64]"),
     ({"max_round": 3}, "params: unknown key 'clear_table.max_round' (did you mean 'clear_table.max_rounds'?)"),
+    ({"ranking": "heaviest"}, "params: 'clear_table.ranking' = 'heaviest' is not one of ['top_down', "
+                              "'weight_aware', 'torque_only']"),
 ])
 def test_bad_settings_are_one_line_and_nothing_is_written(section: dict, message: str, tmp_path: Path) -> None:
     with pytest.raises(ParamError) as info:
         run_clear_table_stage(_params(**section), tmp_path / "models", tmp_path / "out", tmp_path / "logs")
     assert str(info.value) == message
     assert sorted(p.name for p in tmp_path.iterdir()) == []
+
+
+def test_the_ranking_is_optional_and_reaches_every_planner(monkeypatch: pytest.MonkeyPatch) -> None:
+    from dsq.clutter import planning
+    from dsq.clutter.runner import BenchmarkSettings
+
+    assert BenchmarkSettings.from_params(_params()).ranking == "top_down"  # the tiny profile has no key
+    assert BenchmarkSettings.from_params(_params(ranking="weight_aware")).ranking == "weight_aware"
+    seen = []
+    for name in ("plan_dsqnet", "plan_points", "plan_truth"):
+        monkeypatch.setattr(planning, name, lambda *args, name=name: seen.append((name, args[-1])))
+    for method in planning.CLUTTER_METHODS:
+        planning.method_planner(method, lambda: None, 300, "weight_aware")(None, None, 0)
+    assert sorted(seen) == [("plan_dsqnet", "weight_aware"), ("plan_points", "weight_aware"),
+                            ("plan_points", "weight_aware"), ("plan_truth", "weight_aware")]
 
 
 def test_a_missing_model_and_a_users_folder_are_refused_before_any_work(tmp_path: Path) -> None:

@@ -381,3 +381,14 @@ def test_standoff_is_checked() -> None:
         PlannerSettings(standoff=-0.001)
     with pytest.raises(ValueError, match="standoff must be in"):
         PlannerSettings(standoff=0.02)
+
+
+def test_the_tabletop_settings_back_off_and_take_the_ranking() -> None:
+    from dsq.grasp.planner import DEFAULT_RANKING, MAX_STANDOFF, tabletop_settings
+
+    settings = tabletop_settings(12)
+    assert (settings.max_grasps, settings.samples, settings.standoff, settings.ranking) == \
+        (12, 300, MAX_STANDOFF, DEFAULT_RANKING)
+    assert tabletop_settings(None, 200, "weight_aware").ranking == "weight_aware"
+    with pytest.raises(ValueError, match="ranking must be one of"):
+        tabletop_settings(5, ranking="heaviest")

@@ -79,6 +79,10 @@ def test_the_ranking_settings() -> None:
     settings = PlannerSettings()
     assert settings.ranking == DEFAULT_RANKING == "top_down"
     assert RANKINGS == ("top_down", "weight_aware", "torque_only")
+    # The params' choices (the schema imports nothing heavy, so it keeps its own copy).
+    from dsq.params_schema import DEFAULT_PLANNER_RANKING, PLANNER_RANKINGS
+
+    assert PLANNER_RANKINGS == RANKINGS and DEFAULT_PLANNER_RANKING == DEFAULT_RANKING
     assert settings.density == DENSITY == 1000.0 and settings.part_floor is None
     assert settings.sample_floor == 0.0
     assert PlannerSettings(ranking="weight_aware").sample_floor == WEIGHT_PART_FLOOR == 0.5

@@ -41,7 +41,7 @@ from typing import Any, Callable, Sequence
 import numpy as np
 
 from dsq.clutter.scene import ClutterScene, DepthView
-from dsq.grasp.planner import MAX_STANDOFF, Grasp, PlannerGeometry, PlannerSettings, Proposal, plan
+from dsq.grasp.planner import Grasp, PlannerGeometry, PlannerSettings, Proposal, plan, tabletop_settings
 from dsq.scene.pipeline import DEFAULT_MAX_GRASPS, OBSTACLE_MIN_POINTS
 from dsq.seeding import rng_for
 from dsq.shape.primitive import DSQ
@@ -148,22 +148,19 @@ def _majority_owner(owner: np.ndarray) -> int:
     return int(np.bincount(owner).argmax()) if owner.size else -1
 
 
-def _settings(samples: int, max_grasps: int = DEFAULT_MAX_GRASPS) -> PlannerSettings:
-    """The rounds' planner: ``samples`` and ``max_grasps``, backing off from the table as the
-    trials and ``run_scene`` do (:data:`dsq.grasp.planner.MAX_STANDOFF`)."""
-    return PlannerSettings(samples=samples, max_grasps=max_grasps, standoff=MAX_STANDOFF)
-
-
-def plan_dsqnet(view: DepthView, recogniser: Any, seed: int, samples: int = 300) -> RoundPlan:
-    """``dsqnet_vis`` (module docstring). ``samples`` is the planner's (run_scene's default,
-    :class:`~dsq.grasp.planner.PlannerSettings`, is 300 as well)."""
+def plan_dsqnet(view: DepthView, recogniser: Any, seed: int, samples: int = 300,
+                ranking: str | None = None) -> RoundPlan:
+    """``dsqnet_vis`` (module docstring), ranked by the planner's ``ranking`` (None: the
+    library's default). ``samples`` is the planner's (run_scene's,
+    :func:`~dsq.grasp.planner.tabletop_settings`, is 300 as well)."""
     from dsq.errors import DsqError
     from dsq.scene.pipeline import run_scene
     from dsq.trials.release import known_shape
 
-    del samples  # run_scene plans with PlannerSettings' default samples (300)
+    del samples  # run_scene plans with tabletop_settings' samples (300)
     try:
-        result = run_scene(view.depth, view.intrinsics, recogniser, view.camera_pose, DEFAULT_MAX_GRASPS, seed)
+        result = run_scene(view.depth, view.intrinsics, recogniser, view.camera_pose, DEFAULT_MAX_GRASPS, seed,
+                           ranking)
     except DsqError as exc:  # no table or nothing on it
         return RoundPlan([], note=str(exc))
     targets, shapes, estimates, clouds = [], [], [], []
@@ -204,8 +201,9 @@ def _segmented(view: DepthView, seed: int) -> tuple[Any, np.ndarray, np.ndarray,
     return segmentation, points, owners, obstacle, table
 
 
-def plan_points(view: DepthView, method: str, seed: int, samples: int = 300) -> RoundPlan:
-    """``hull`` or ``obb`` (module docstring) with ``samples`` hull samples (``hull`` only)."""
+def plan_points(view: DepthView, method: str, seed: int, samples: int = 300, ranking: str | None = None) -> RoundPlan:
+    """``hull`` or ``obb`` (module docstring) with ``samples`` hull samples (``hull`` only),
+    ranked by the planner's ``ranking`` (None: the library's default)."""
     from dsq.errors import DsqError
     from dsq.grasp.hand import load_panda_hand
     from dsq.grasp.hull import HullGeometry
@@ -220,7 +218,7 @@ def plan_points(view: DepthView, method: str, seed: int, samples: int = 300) -> 
     segment_s = time.perf_counter() - began
     began = time.perf_counter()
     hand = load_panda_hand()
-    settings = _settings(samples)
+    settings = tabletop_settings(DEFAULT_MAX_GRASPS, samples, ranking)
     grasps, targets, shapes, clouds = [], [], [], []
     for k in range(len(segmentation.objects)):
         mine = owners == k
@@ -237,8 +235,10 @@ def plan_points(view: DepthView, method: str, seed: int, samples: int = 300) -> 
                      np.concatenate(clouds) if clouds else np.zeros((0, 3)), segment_s, time.perf_counter() - began)
 
 
-def plan_truth(scene: ClutterScene, view: DepthView, seed: int, samples: int = 300) -> RoundPlan:
-    """``gt`` (module docstring): every object on the table at its true pose."""
+def plan_truth(scene: ClutterScene, view: DepthView, seed: int, samples: int = 300,
+               ranking: str | None = None) -> RoundPlan:
+    """``gt`` (module docstring): every object on the table at its true pose, ranked by the
+    planner's ``ranking`` (None: the library's default)."""
     from dsq.grasp.hand import ObjectCollider, load_panda_hand
     from dsq.grasp.hull import HullGeometry
     from dsq.grasp.selection import UnionGeometry
@@ -246,7 +246,7 @@ def plan_truth(scene: ClutterScene, view: DepthView, seed: int, samples: int = 3
 
     began = time.perf_counter()
     hand = load_panda_hand()
-    settings = _settings(samples)
+    settings = tabletop_settings(DEFAULT_MAX_GRASPS, samples, ranking)
     table_point = np.array([0.0, 0.0, scene.config.table_top])
     normal = np.array([0.0, 0.0, 1.0])
     active = [int(i) for i in np.flatnonzero(scene.active)]
@@ -271,17 +271,19 @@ def plan_truth(scene: ClutterScene, view: DepthView, seed: int, samples: int = 3
                      time.perf_counter() - began)
 
 
-def method_planner(method: str, recogniser: Callable[[], Any] | None = None, samples: int = 300) -> Planner:
-    """The :data:`Planner` of ``method`` (one of :data:`CLUTTER_METHODS`); ``recogniser``
-    returns the loaded :class:`dsq.estimate.recognition.Recogniser` (called only by
-    ``dsqnet_vis``, so it may load it on first use)."""
+def method_planner(method: str, recogniser: Callable[[], Any] | None = None, samples: int = 300,
+                   ranking: str | None = None) -> Planner:
+    """The :data:`Planner` of ``method`` (one of :data:`CLUTTER_METHODS`), ranking its grasps
+    by ``ranking`` (:data:`dsq.grasp.planner.RANKINGS`; None: the library's default);
+    ``recogniser`` returns the loaded :class:`dsq.estimate.recognition.Recogniser` (called only
+    by ``dsqnet_vis``, so it may load it on first use)."""
     if method == "dsqnet_vis":
         if recogniser is None:
             raise ValueError("dsqnet_vis needs a recogniser")
         load = recogniser
-        return lambda scene, view, seed: plan_dsqnet(view, load(), seed, samples)
+        return lambda scene, view, seed: plan_dsqnet(view, load(), seed, samples, ranking)
     if method in ("hull", "obb"):
-        return lambda scene, view, seed: plan_points(view, method, seed, samples)
+        return lambda scene, view, seed: plan_points(view, method, seed, samples, ranking)
     if method == "gt":
-        return lambda scene, view, seed: plan_truth(scene, view, seed, samples)
+        return lambda scene, view, seed: plan_truth(scene, view, seed, samples, ranking)
     raise ValueError(f"unknown clear-the-table method {method!r}; expected one of {', '.join(CLUTTER_METHODS)}")

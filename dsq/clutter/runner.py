@@ -67,7 +67,7 @@ class BenchmarkSettings:
     ``scenes`` per layout of ``layouts``, ``methods``, ``objects`` per scene drawn from the
     pool of ``sets`` (:func:`pool`), ``instances`` per Table 4.3 object, on ``workers``, from
     ``seed``; the trials' ``grasp_samples`` and ``max_attempts``; ``max_rounds`` and
-    ``max_failures`` of the loop. Not params: ``models_dir``, the networks' folder, and
+    ``max_failures`` of the loop; the planners' ``ranking``. Not params: ``models_dir``, the networks' folder, and
     ``log_dir``, the MCAP folder (None: no logs)."""
 
     scenes: int
@@ -82,6 +82,9 @@ class BenchmarkSettings:
     max_rounds: int
     max_failures: int
     seed: int = from_key("seed")
+    #: The planners' ranking (:data:`dsq.grasp.planner.RANKINGS`), the optional key
+    #: ``clear_table.ranking``; absent, the library's default.
+    ranking: str = params_schema.DEFAULT_PLANNER_RANKING
     models_dir: str = "dsq/weights"
     log_dir: str | None = None
 
@@ -246,7 +249,7 @@ def run_scene_job(job: SceneJob) -> list[dict[str, Any]]:
     out = []
     for method in job.methods:
         scene.restore(saved)
-        planner = method_planner(method, _recogniser, job.settings.grasp_samples)
+        planner = method_planner(method, _recogniser, job.settings.grasp_samples, job.settings.ranking)
         log_dir = job.settings.log_dir
         if log_dir is None:
             record = clear_table(scene, planner, method, rounds, job.seed, job.layout, job.index)

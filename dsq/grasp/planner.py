@@ -137,6 +137,7 @@ __all__ = [
     "plan",
     "rank",
     "score_candidates",
+    "tabletop_settings",
     "torsional_capacity",
     "unit",
     "weight_terms",
@@ -468,6 +469,17 @@ def grasps_from(candidates: GraspCandidates, openings: np.ndarray, scores: np.nd
         )
         for i in order
     ]
+
+
+def tabletop_settings(max_grasps: int | None = None, samples: int = 300,
+                      ranking: str | None = None) -> PlannerSettings:
+    """The settings the project's own tabletop paths plan with (``python -m dsq grasp``,
+    :func:`dsq.scene.pipeline.run_scene`, the clear-the-table rounds): at most ``max_grasps``
+    grasps from ``samples`` surface samples, ranked by ``ranking`` (None:
+    :data:`DEFAULT_RANKING`), backing off from the table by up to :data:`MAX_STANDOFF` as the
+    trials do."""
+    return PlannerSettings(samples=samples, max_grasps=max_grasps, standoff=MAX_STANDOFF,
+                           ranking=DEFAULT_RANKING if ranking is None else ranking)
 
 
 def back_off(candidates: GraspCandidates, openings: np.ndarray, hand: PandaHand, table_point: np.ndarray,

@@ -135,14 +135,14 @@ def _obstacle_points(segmentation: FrameSegmentation) -> np.ndarray:
 
 
 def _plan(dsqs_per_object: list[list[DSQ]], points: np.ndarray, owners: np.ndarray, obstacle: np.ndarray,
-          table: TablePlane, max_grasps: int, seed: int) -> list[list[Grasp]]:
+          table: TablePlane, max_grasps: int, seed: int, ranking: str | None) -> list[list[Grasp]]:
     """Each object's grasps (best first) among the others (:class:`SceneGeometry`)."""
     from dsq.grasp.hand import ObjectCollider, load_panda_hand
-    from dsq.grasp.planner import MAX_STANDOFF, PlannerSettings, plan
+    from dsq.grasp.planner import plan, tabletop_settings
     from dsq.scene.obstacles import SceneGeometry
 
     hand = load_panda_hand()
-    settings = PlannerSettings(max_grasps=max_grasps, standoff=MAX_STANDOFF)  # backing off from the table as the trials do
+    settings = tabletop_settings(max_grasps, ranking=ranking)  # backing off from the table as the trials do
     colliders = [ObjectCollider(dsqs, hand) for dsqs in dsqs_per_object]
     grasps = []
     for k, dsqs in enumerate(dsqs_per_object):  # a few objects; each plan is vectorised
@@ -161,11 +161,12 @@ def _rank(grasps: list[list[Grasp]]) -> list[RankedGrasp]:
 
 def complete_scene(segmentation: FrameSegmentation, intrinsics: Intrinsics, recogniser: Recogniser,
                    camera_pose: np.ndarray | None = None, max_grasps: int = DEFAULT_MAX_GRASPS, seed: int = 0,
-                   timings: dict[str, float] | None = None) -> SceneResult:
+                   timings: dict[str, float] | None = None, ranking: str | None = None) -> SceneResult:
     """Recognise and grasp every object of ``segmentation`` (module docstring) with the loaded
     ``recogniser`` (:class:`dsq.estimate.recognition.Recogniser`); ``camera_pose`` (4, 4)
-    camera-to-robot or None (camera frame); at most ``max_grasps`` grasps per object;
-    ``seed`` keys the planner's samples; ``timings`` the steps already timed."""
+    camera-to-robot or None (camera frame); at most ``max_grasps`` grasps per object, scored
+    by the planner's ``ranking`` (:data:`dsq.grasp.planner.RANKINGS`; None: the library's
+    default); ``seed`` keys the planner's samples; ``timings`` the steps already timed."""
     from dsq.grasp.antipodal import MAX_WIDTH
 
     timings = dict(timings or {})
@@ -181,7 +182,7 @@ def complete_scene(segmentation: FrameSegmentation, intrinsics: Intrinsics, reco
     dsqs = recogniser.recognise_many([points[owners == k] for k in range(count)], [viewpoint] * count, [table] * count)
     timings["recognise"] = time.perf_counter() - began
     began = time.perf_counter()
-    grasps = _plan(dsqs, points, owners, _obstacle_points(segmentation), table, max_grasps, seed)
+    grasps = _plan(dsqs, points, owners, _obstacle_points(segmentation), table, max_grasps, seed, ranking)
     timings["grasp"] = time.perf_counter() - began
     objects = []
     for k in range(len(segmentation.objects)):
@@ -196,15 +197,16 @@ def complete_scene(segmentation: FrameSegmentation, intrinsics: Intrinsics, reco
 
 
 def run_scene(depth: np.ndarray, intrinsics: Intrinsics, recogniser: Recogniser, camera_pose: np.ndarray | None = None,
-              max_grasps: int = DEFAULT_MAX_GRASPS, seed: int = 0) -> SceneResult:
+              max_grasps: int = DEFAULT_MAX_GRASPS, seed: int = 0, ranking: str | None = None) -> SceneResult:
     """Table, objects, DSQs and ranked grasps of one depth frame.
 
     ``depth`` (H, W) float metres, camera-frame z (0, NaN or inf: no return), with the
     camera's ``intrinsics`` (width W, height H); ``recogniser`` a loaded
     :class:`dsq.estimate.recognition.Recogniser`; ``camera_pose`` (4, 4) camera-to-robot
     (OpenCV camera axes) or None: the results are in the robot's frame, else the camera's;
-    at most ``max_grasps`` grasps per object; ``seed`` seeds the table's RANSAC and the
-    planner (the recogniser draws from its own seed). A :class:`dsq.errors.DsqError` (one
+    at most ``max_grasps`` grasps per object, scored by the planner's ``ranking``
+    (:data:`dsq.grasp.planner.RANKINGS`; None: the library's default); ``seed`` seeds the
+    table's RANSAC and the planner (the recogniser draws from its own seed). A :class:`dsq.errors.DsqError` (one
     line) for a frame that does not match the intrinsics, has no return, no table or nothing
     on the table.
     """
@@ -212,4 +214,4 @@ def run_scene(depth: np.ndarray, intrinsics: Intrinsics, recogniser: Recogniser,
     depth, pose = check_frame(depth, intrinsics, camera_pose)
     segmentation = segment_depth(depth, intrinsics, seed)
     return complete_scene(segmentation, intrinsics, recogniser, pose, max_grasps, seed,
-                          {"segment": time.perf_counter() - began})
+                          {"segment": time.perf_counter() - began}, ranking)
