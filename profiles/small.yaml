@@ -174,6 +174,9 @@ clear_table:
   max_rounds: 10
   max_failures: 2
   workers: 2
+  # The planners' ranking, as the trials' grasp.ranking; chosen by benchmarks.clear_table --ranking
+  # on seed 101's scenes, not the stage's (docs/clear_table.md).
+  ranking: weight_aware
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.
