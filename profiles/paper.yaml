@@ -169,9 +169,9 @@ clear_table:
   max_rounds: 10
   max_failures: 2
   workers: 2
-  # The planners' ranking, as the trials' grasp.ranking; chosen by benchmarks.clear_table --ranking
-  # on seed 101's scenes, not the stage's (docs/clear_table.md).
-  ranking: weight_aware
+  # The planners' ranking: top_down (the library's); chosen by benchmarks.clear_table --ranking on
+  # the scenes of seeds 101 and 202, not the stage's (docs/clear_table.md, "The ranking").
+  ranking: top_down
 
 report:
   # Samples per class in the galleries of the evaluation's estimates.
