@@ -6,6 +6,7 @@
     dsqs = model.recognise(points, viewpoint=camera)  # points (n, 3) metres, camera (3,) same frame
     grasps = model.grasp(points, viewpoint=camera, table=[0, 0, 1, -0.72])
 
+:meth:`Dsq.recognise_many` recognises several clouds (a frame's segments) in one batch.
 :meth:`Dsq.recognise` and :meth:`Dsq.grasp` run the steps of ``python -m dsq recognise`` and
 ``python -m dsq grasp`` (:func:`dsq.cli.check_for_recognise`, :func:`~dsq.cli.check_for_grasp`,
 :func:`~dsq.cli.estimate`, :func:`~dsq.cli.plan`): the same checks, outlier filter, estimate
@@ -28,11 +29,19 @@ from __future__ import annotations
 import logging
 import numbers
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
-from dsq.cli import CheckedCloud, check_for_grasp, check_for_recognise, choose_models, estimate, plan
+from dsq.cli import (
+    CheckedCloud,
+    check_for_grasp,
+    check_for_recognise,
+    choose_models,
+    estimate,
+    estimate_many,
+    plan,
+)
 from dsq.cloud.io import check_points
 from dsq.errors import DsqError
 from dsq.estimate.table import TablePlane, TablePlaneError
@@ -150,6 +159,24 @@ class Dsq:
         if plane is not None and checked.viewpoint is None:
             _LOG.info("the table is not used without a viewpoint: it constrains the refinement only")
         return estimate(self.recogniser, _noted(checked))
+
+    def recognise_many(self, clouds: Sequence[np.ndarray],
+                       viewpoint: np.ndarray | tuple[float, float, float] | None = ORIGIN,
+                       table: TablePlane | np.ndarray | None = None, *,
+                       remove_outliers: bool = True) -> list[list[DSQ]]:
+        """:meth:`recognise` of several objects seen by one sensor in one frame (``clouds``,
+        each (n_i, 3) metres, e.g. the segments of one depth frame), with the same
+        ``viewpoint``, ``table`` and ``remove_outliers`` for each. Every cloud is checked before
+        any is estimated; the networks and the refinement then take them in one batch
+        (:meth:`dsq.estimate.recognition.Recogniser.recognise_many`), which costs little more
+        than one cloud. Each cloud's DSQs are those :meth:`recognise` gives it to float32
+        rounding (the batch sums in another order), not bit for bit."""
+        plane, sensor = _table(table), _viewpoint(viewpoint)
+        checked = [_noted(check_for_recognise(check_points(points), sensor, plane, remove_outliers=remove_outliers))
+                   for points in clouds]
+        if plane is not None and sensor is None:
+            _LOG.info("the table is not used without a viewpoint: it constrains the refinement only")
+        return estimate_many(self.recogniser, checked) if checked else []
 
     def grasp(self, points: np.ndarray, viewpoint: np.ndarray | tuple[float, float, float] | None = ORIGIN,
               table: TablePlane | np.ndarray | None = None, max_grasps: int = 20, *,

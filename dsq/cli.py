@@ -40,7 +40,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, Sequence
 
 import numpy as np
 
@@ -230,6 +230,15 @@ def check_for_grasp(points: np.ndarray, viewpoint: np.ndarray | None, table: Tab
 def estimate(recogniser: Recogniser, checked: CheckedCloud) -> list[DSQ]:
     """The DSQs of ``checked``'s object, in its frame: ``recognise``'s estimate, and ``grasp``'s."""
     return recogniser.recognise(checked.points, checked.viewpoint, table=checked.table)
+
+
+def estimate_many(recogniser: Recogniser, checked: Sequence[CheckedCloud]) -> list[list[DSQ]]:
+    """:func:`estimate` of several checked clouds in one batch per step
+    (:meth:`~dsq.estimate.recognition.Recogniser.recognise_many`; equal to it to float32
+    rounding). The commands estimate several clouds one by one instead, so that each cloud's
+    file is the one a run on it alone writes."""
+    return recogniser.recognise_many([c.points for c in checked], [c.viewpoint for c in checked],
+                                     [c.table for c in checked])
 
 
 def plan(checked: CheckedCloud, dsqs: list[DSQ], max_grasps: int, seed: int = 0) -> list[Grasp]:

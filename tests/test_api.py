@@ -237,3 +237,20 @@ def test_complete_fills_the_box_behind_its_faces(cloud, model: Dsq, tmp_path: Pa
         (folder / name).write_bytes((SHIPPED_MODELS / name).read_bytes())
     with pytest.raises(DsqError, match="complete.pt: model file not found"):
         load(folder, "cpu").complete(points)
+
+
+def test_recognise_many_gives_each_cloud_its_own_estimate(cloud, model: Dsq) -> None:
+    _, points = cloud
+    clouds = [points, points[::2] + [0.2, 0.0, 0.0]]
+    for table in (None, _table()):
+        together = model.recognise_many(clouds, table=table)
+        for one, dsqs in zip(clouds, together):
+            alone = model.recognise(one, table=table)
+            assert len(dsqs) == len(alone)
+            for a, b in zip(dsqs, alone):
+                np.testing.assert_allclose(a.params, b.params, atol=2e-4)
+                np.testing.assert_allclose(a.pose, b.pose, atol=2e-4)
+    assert model.recognise_many([]) == []
+    # A bad cloud is refused with the command's line before any cloud is estimated.
+    with pytest.raises(CloudError, match="point cloud"):
+        model.recognise_many([points, np.full((50, 3), np.nan)])
