@@ -12,9 +12,9 @@ how fast it refuses bad input.
    a free core: the start-up runs on one thread). Target: the whole command ≤ 2 s wall
    (median). The default cloud is a 6 × 4 × 10 cm box on a table as a camera sees it (about
    6,000 points, a binary PLY file, the camera at the origin).
-2. *The floor*: ``--repeats`` processes that only ``import torch`` (which the networks need):
-   their wall time, and the import's own seconds inside them (the rest is starting and, mostly,
-   ending the interpreter).
+2. *The floor*: ``--repeats`` processes that only ``import torch`` (which the networks need)
+   and end as the command does (:func:`dsq.cli.exit_with`): their wall time, and the import's
+   own seconds inside them (the rest is starting and ending the interpreter).
 3. *Where the imports go*: one more recognise run under ``python -X importtime``: the top-level
    imports by cumulative time (what the command's own code imported), the packages by self
    time, and which of the libraries the command has no use for (:data:`UNNEEDED`: open3d,
@@ -50,7 +50,9 @@ STARTUP_TARGET_S = 2.0
 #: Libraries the recognise command has no use for (each costs 0.1–0.9 s to import).
 UNNEEDED = ("open3d", "trimesh", "pyarrow", "mujoco", "manifold3d", "matplotlib", "dash", "plotly")
 
-_TORCH = "import time\nbegan = time.perf_counter()\nimport torch\nprint(time.perf_counter() - began)"
+# Ends as the command does (dsq.cli.exit_with), so the floor and the command pay the same exit.
+_TORCH = ("import gc, time\nbegan = time.perf_counter()\nimport torch\nprint(time.perf_counter() - began)\n"
+          "gc.freeze()")
 
 # The command as ``python -m dsq`` runs it, with the estimate's seconds written to stderr last.
 _TIMED = """
@@ -68,7 +70,7 @@ def timed(*args, **kwargs):
 cli.estimate = timed
 status = cli.main(sys.argv[1:])
 print(f"estimate_s={sum(spent)!r} {sum(cpu)!r}", file=sys.stderr)
-sys.exit(status)
+cli.exit_with(status)
 """
 
 

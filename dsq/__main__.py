@@ -1,7 +1,5 @@
 """``python -m dsq``: the command line (DESIGN.md §6)."""
 
-import sys
+from dsq.cli import exit_with, main
 
-from dsq.cli import main
-
-sys.exit(main())
+exit_with(main())

@@ -33,6 +33,7 @@ from __future__ import annotations
 
 import argparse
 import contextlib
+import gc
 import json
 import os
 import sys
@@ -40,7 +41,7 @@ import tempfile
 from collections.abc import Callable
 from dataclasses import dataclass
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, Sequence
+from typing import TYPE_CHECKING, Any, NoReturn, Sequence
 
 import numpy as np
 
@@ -599,3 +600,14 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 2
+
+
+def exit_with(status: int) -> NoReturn:
+    """End the process with ``status``, as ``python -m dsq`` does after :func:`main`.
+
+    Every output is written and closed by then. The interpreter's exit would still
+    garbage-collect the millions of objects torch's import made (0.5–0.6 s on 2 cores);
+    frozen (:func:`gc.freeze`), they are skipped. Only for a process that ends here: in a
+    process that goes on, frozen objects are never collected."""
+    gc.freeze()
+    sys.exit(status)

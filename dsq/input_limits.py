@@ -14,11 +14,11 @@ Pure Python and numpy, so the command line refuses a bad file before torch or op
 
 from __future__ import annotations
 
-import re
 from pathlib import Path
 
 import numpy as np
 
+from dsq.cloud.ply import ply_layout
 from dsq.errors import DsqError
 
 __all__ = [
@@ -44,9 +44,6 @@ MAX_CLOUD_BYTES = 256 << 20
 MAX_MESH_FACES = 200_000
 MAX_MESH_BYTES = 256 << 20
 
-_PLY_TYPES = {"char": 1, "uchar": 1, "int8": 1, "uint8": 1, "short": 2, "ushort": 2, "int16": 2, "uint16": 2,
-              "int": 4, "uint": 4, "int32": 4, "uint32": 4, "float": 4, "float32": 4, "double": 8, "float64": 8}
-
 
 class InputSizeError(DsqError):
     """A file beyond a documented limit, or one that holds less than its header declares."""
@@ -66,25 +63,10 @@ def ply_header(path: Path) -> tuple[str, dict[str, tuple[int, int | None]], int]
     """A PLY's format, its elements as name → (declared count, bytes per element or None
     when it has list properties), and the header's length in bytes; :class:`InputSizeError`
     for a header that is not PLY."""
-    with open(path, "rb") as handle:
-        head = handle.read(64 << 10)
-    end = head.find(b"end_header")
-    if not head.startswith(b"ply") or end < 0:
+    layout = ply_layout(path)
+    if layout is None:
         raise InputSizeError(f"{path}: not a PLY file (no 'ply' ... 'end_header' header)")
-    length = head.index(b"\n", end) + 1 if b"\n" in head[end:] else len(head)
-    fmt, elements, current = "", {}, None
-    for line in head[:end].decode("ascii", errors="replace").splitlines():
-        words = line.split()
-        if words[:1] == ["format"] and len(words) > 1:
-            fmt = words[1]
-        elif words[:1] == ["element"] and len(words) == 3 and re.fullmatch(r"\d+", words[2]):
-            current = words[1]
-            elements[current] = (int(words[2]), 0)
-        elif words[:1] == ["property"] and current is not None:
-            count, size = elements[current]
-            item = _PLY_TYPES.get(words[1]) if len(words) == 3 else None
-            elements[current] = (count, None if size is None or item is None else size + item)
-    return fmt, elements, length
+    return layout.format, {e.name: (e.count, e.record_bytes) for e in layout.elements}, layout.header_bytes
 
 
 def check_ply_size(path: Path, element: str, limit: int, what: str) -> int:

@@ -1,7 +1,7 @@
 """``python -m dsq recognise`` imports only what it needs (docs/performance.md, "Start-up"):
 ``import dsq.cli`` and the recognition modules load none of the heavy libraries, and a whole
-recognise run on an NPY cloud none either, on a PLY cloud only trimesh (the PLY reader, which
-loads manifold3d): never open3d, pyarrow, mujoco or matplotlib (checked in fresh interpreters,
+recognise run on an NPY or a PLY cloud none either (the PLY reader is numpy's, dsq.cloud.ply):
+never trimesh, open3d, pyarrow, mujoco or matplotlib (checked in fresh interpreters,
 through ``sys.modules``)."""
 
 from __future__ import annotations
@@ -66,9 +66,9 @@ def _box_view(rng: np.random.Generator) -> tuple[np.ndarray, np.ndarray]:
     return points - eye, np.zeros(3)
 
 
-#: What a recognise run may load: trimesh to read a PLY (with manifold3d, which trimesh imports
-#: when present); nothing else (the outlier filter runs on scipy, tests/test_cloud_outliers.py).
-RUN_NEEDS = {".npy": [], ".ply": ["manifold3d", "trimesh"]}
+#: What a recognise run may load: nothing heavy, on a PLY (read with numpy, dsq.cloud.ply) as on
+#: an NPY (the outlier filter runs on scipy, tests/test_cloud_outliers.py).
+RUN_NEEDS = {".npy": [], ".ply": []}
 
 
 @pytest.mark.parametrize("suffix", [".ply", ".npy"])

@@ -1,3 +1,4 @@
-"""Point clouds: reading and checking users' files (:mod:`dsq.cloud.io`), the sensor's
-viewpoint (:mod:`dsq.cloud.viewpoint`), and rigid transforms and the canonical PCA frame
-(:mod:`dsq.cloud.frames`). Nothing here imports torch or open3d at import time."""
+"""Point clouds: reading and checking users' files (:mod:`dsq.cloud.io`; PLY headers and
+vertices with numpy in :mod:`dsq.cloud.ply`), the sensor's viewpoint
+(:mod:`dsq.cloud.viewpoint`), and rigid transforms and the canonical PCA frame
+(:mod:`dsq.cloud.frames`). Nothing here imports torch, open3d or trimesh at import time."""

@@ -9,7 +9,7 @@ points already read and also reports how many outliers it removed.
 
 | extension | content read | library |
 | --- | --- | --- |
-| ``.ply`` | ``vertex`` x y z, ASCII or binary; a mesh PLY gives its vertices | trimesh |
+| ``.ply`` | ``vertex`` x y z, ASCII or binary; a mesh PLY gives its vertices | numpy (:mod:`dsq.cloud.ply`); trimesh for other layouts |
 | ``.pcd`` | x y z fields, ASCII, binary or binary_compressed | open3d |
 | ``.xyz`` | whitespace-separated text, 3 or more columns, x y z first, ``#`` comments | numpy |
 | ``.npy`` | (n, 3) or (n, >= 3) numeric array (x y z first), or fields x, y, z | numpy |
@@ -25,6 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dsq.atomic import atomic_file
+from dsq.cloud.ply import ply_layout, read_ply_vertices
 from dsq.errors import DsqError
 from dsq.input_limits import (
     MAX_CLOUD_BYTES,
@@ -33,7 +34,6 @@ from dsq.input_limits import (
     check_npy_size,
     check_ply_size,
     count_lines,
-    ply_header,
 )
 
 #: Supported file extensions (lower case), in the order error messages list them.
@@ -58,12 +58,20 @@ def _short(exc: BaseException) -> str:
 
 
 def _read_ply(path: Path) -> np.ndarray:
-    import trimesh
-
     declared = check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points")
-    fmt, _, length = ply_header(path)
-    if fmt == "ascii" and count_lines(path, length) < declared:
+    layout = ply_layout(path)
+    if layout is None:  # changed since the size check read it
+        raise _fail(path, "not a PLY file (no 'ply' ... 'end_header' header)")
+    if layout.format == "ascii" and count_lines(path, layout.header_bytes) < declared:
         raise _fail(path, f"truncated PLY (declares {declared:,} points, holds fewer lines)")
+    try:
+        vertices = read_ply_vertices(path, layout)
+    except ValueError as exc:
+        raise _fail(path, f"unreadable PLY ({_short(exc)})") from exc
+    if vertices is not None:
+        return vertices
+    import trimesh  # only for layouts read_ply_vertices leaves to it: its import costs 0.4 s
+
     try:
         loaded = trimesh.load(str(path), file_type="ply", process=False)
     except Exception as exc:  # trimesh raises assorted types for malformed files

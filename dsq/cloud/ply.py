@@ -1,0 +1,124 @@
+"""A PLY file's layout from its header, and its vertices read with numpy alone.
+
+Reading a cloud must not import trimesh: its import costs about 0.4 s, a fifth of the command
+line's start-up target (docs/performance.md, "Start-up"). :func:`read_ply_vertices` reads the
+layouts clouds and meshes are written in (a ``vertex`` element of scalar properties that include
+x, y and z, in ASCII or binary of either byte order, after elements of fixed size in a binary
+file); for any other layout it returns ``None`` and the caller falls back to trimesh. Each
+coordinate is read at its declared type, then widened to float64, as trimesh does, so both give
+the same numbers (``tests/test_cloud_ply.py``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+__all__ = ["PlyElement", "PlyLayout", "ply_layout", "read_ply_vertices"]
+
+#: PLY scalar types → numpy type codes (without byte order).
+PLY_SCALAR_TYPES: dict[str, str] = {
+    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
+    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
+    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
+    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
+}
+#: How much of a file is searched for ``end_header``.
+HEADER_BYTES = 64 << 10
+
+
+@dataclass(frozen=True)
+class PlyElement:
+    """One element of a PLY header: its name, declared count and properties as (name, numpy
+    type code); a list property, or a scalar of an unknown type, has the type ``None``."""
+
+    name: str
+    count: int
+    properties: tuple[tuple[str, str | None], ...]
+
+    @property
+    def record_bytes(self) -> int | None:
+        """Bytes per record in a binary file, or ``None`` when a property's size varies."""
+        if any(code is None for _, code in self.properties):
+            return None
+        return sum(int(code[1]) for _, code in self.properties)  # type: ignore[index]
+
+
+@dataclass(frozen=True)
+class PlyLayout:
+    """A PLY header: ``format`` (``ascii``, ``binary_little_endian`` or
+    ``binary_big_endian``), its elements in file order, and the header's length in bytes."""
+
+    format: str
+    elements: tuple[PlyElement, ...]
+    header_bytes: int
+
+
+def ply_layout(path: str | Path) -> PlyLayout | None:
+    """The layout the header of ``path`` declares, or ``None`` when the file does not start
+    with ``ply`` or has no ``end_header`` in its first :data:`HEADER_BYTES`."""
+    with open(path, "rb") as handle:
+        head = handle.read(HEADER_BYTES)
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply") or end < 0:
+        return None
+    length = head.index(b"\n", end) + 1 if b"\n" in head[end:] else len(head)
+    fmt, elements = "", []
+    for line in head[:end].decode("ascii", errors="replace").splitlines():
+        words = line.split()
+        if words[:1] == ["format"] and len(words) > 1:
+            fmt = words[1]
+        elif words[:1] == ["element"] and len(words) == 3 and words[2].isdigit():
+            elements.append((words[1], int(words[2]), []))
+        elif words[:1] == ["property"] and elements and len(words) >= 3:
+            code = PLY_SCALAR_TYPES.get(words[1]) if len(words) == 3 else None
+            elements[-1][2].append((words[-1], code))
+    return PlyLayout(fmt, tuple(PlyElement(name, count, tuple(props)) for name, count, props in elements), length)
+
+
+def read_ply_vertices(path: str | Path, layout: PlyLayout) -> np.ndarray | None:
+    """The x, y, z of the ``vertex`` element of the PLY ``path`` whose header is ``layout``:
+    (n, 3) float64, or (0, 3) when the file has no vertex element; ``None`` when the layout is
+    one this reader leaves to trimesh. Raises ``ValueError`` when the data do not parse or a
+    binary file is shorter than the vertices need."""
+    names = [element.name for element in layout.elements]
+    if "vertex" not in names:
+        return np.zeros((0, 3))
+    index = names.index("vertex")
+    vertex = layout.elements[index]
+    codes = dict(vertex.properties)
+    columns = [name for name, _ in vertex.properties]
+    if vertex.record_bytes is None or any(axis not in codes for axis in "xyz") or len(set(columns)) < len(columns):
+        return None
+    if vertex.count == 0:
+        return np.zeros((0, 3))
+    if layout.format == "ascii":
+        rows = np.loadtxt(path, dtype=np.float64, max_rows=vertex.count, ndmin=2,
+                          usecols=[columns.index(axis) for axis in "xyz"],
+                          **_ascii_skip(path, layout, index))
+        if rows.shape[0] != vertex.count:
+            raise ValueError(f"{rows.shape[0]} vertex rows where the header declares {vertex.count}")
+        # At the declared type first, as trimesh reads it (a 'float' property is float32).
+        return np.stack([rows[:, k].astype(codes[axis]).astype(np.float64) for k, axis in enumerate("xyz")], axis=1)
+    order = {"binary_little_endian": "<", "binary_big_endian": ">"}.get(layout.format)
+    before = layout.elements[:index]
+    if order is None or any(element.record_bytes is None for element in before):
+        return None
+    offset = layout.header_bytes + sum(element.count * element.record_bytes for element in before)  # type: ignore[operator]
+    dtype = np.dtype([(name, order + code) for name, code in vertex.properties])  # type: ignore[operator]
+    need = offset + vertex.count * dtype.itemsize
+    size = Path(path).stat().st_size
+    if size < need:
+        raise ValueError(f"truncated ({size:,} bytes; its vertices need {need:,})")
+    records = np.fromfile(path, dtype=dtype, count=vertex.count, offset=offset)
+    return np.stack([records[axis].astype(np.float64) for axis in "xyz"], axis=1)
+
+
+def _ascii_skip(path: str | Path, layout: PlyLayout, index: int) -> dict[str, object]:
+    """``np.loadtxt`` arguments that start at the vertex rows: past the header's lines and one
+    line per record of each element before the vertices."""
+    with open(path, "rb") as handle:
+        header_lines = handle.read(layout.header_bytes).count(b"\n")
+    return {"skiprows": header_lines + sum(element.count for element in layout.elements[:index])}
