@@ -1,6 +1,7 @@
 """The clear-the-table loop: a ground-truth round on two boxes clears one into the bin, the
-same round twice gives the same record and its MCAP log reads back, failed rounds count and
-two in a row end the loop, every method plans on the scene's image, and the figures."""
+same round twice gives the same record and its MCAP log reads back, a round without a grasp
+ends the scene (VGN's rule), failed grasps count and two in a row end the loop, every method
+plans on the scene's image, and the figures."""
 
 from __future__ import annotations
 
@@ -10,11 +11,12 @@ from pathlib import Path
 import numpy as np
 
 from dsq.clutter.layouts import lay_out
-from dsq.clutter.planning import RoundPlan, method_planner
+from dsq.clutter.planning import Candidate, RoundPlan, method_planner
 from dsq.clutter.rounds import clear_table
 from dsq.clutter.runner import BenchmarkSettings, pool, round_settings, scene_draws
 from dsq.clutter.scene import build_clutter_scene, render_depth
 from dsq.clutter.stats import compare, summarise
+from dsq.grasp.planner import Grasp
 from dsq.seeding import rng_for
 from dsq.trial_log import TrialLogger, read_trial_log
 from tests.conftest import ROOT
@@ -67,7 +69,9 @@ def test_a_ground_truth_round_clears_one_box_into_the_bin_and_repeats_exactly(tm
     assert [e[1] for e in back.events][:2] == ["perceive", "plan"] and len(back.joint_states.times) > 50
 
 
-def test_failed_rounds_count_and_two_in_a_row_end_the_loop() -> None:
+def test_a_round_without_a_grasp_ends_the_scene_and_is_no_grasp_tried() -> None:
+    """VGN's rule: the planner found nothing, so the scene ends there; it is not a failed grasp
+    (success per grasp is undefined), only a failed round."""
     scene, settings = _two_boxes()
     calls = []
 
@@ -76,12 +80,32 @@ def test_failed_rounds_count_and_two_in_a_row_end_the_loop() -> None:
         return RoundPlan([], note="forced: no grasp")
 
     record = clear_table(scene, nothing, "none", settings, 2, "packed", 0)
-    assert record.stopped == "failures" and len(calls) == 2
-    assert record.grasps == 2 and record.successes == 0 and record.cleared == 0
-    assert [r.failure_stage for r in record.rounds] == ["no_grasp", "no_grasp"]
+    assert record.stopped == "no_grasp" and len(calls) == 1
+    assert record.grasps == 0 and record.successes == 0 and record.cleared == 0
+    assert [r.failure_stage for r in record.rounds] == ["no_grasp"]
     assert scene.active.all()  # nothing moved off the table
-    summary = summarise([record.to_json()])
-    assert summary[0]["success_rate"] == 0.0 and summary[0]["failures"] == {"no_grasp": 2}
+    summary = summarise([record.to_json()])[0]
+    assert np.isnan(summary["success_rate"]) and summary["rounds"] == 1 and summary["success_rate_rounds"] == 0.0
+    assert summary["failures"] == {"no_grasp": 1} and summary["stopped"]["no_grasp"] == 1
+
+
+def test_unreachable_rounds_are_failed_grasps_and_two_in_a_row_end_the_loop() -> None:
+    scene, settings = _two_boxes()
+    far = np.eye(4)
+    far[:3, 3] = [5.0, 0.0, 0.5]  # 5 m away: no IK reaches it
+    grasp = Grasp(far, 0.05, 0.07, 1.0, 1.0, np.zeros((2, 3)))
+    calls = []
+
+    def out_of_reach(scene, view, seed) -> RoundPlan:
+        calls.append(seed)
+        return RoundPlan([Candidate(grasp, 0, np.zeros((1, 3)), 0)], targets=[0])
+
+    record = clear_table(scene, out_of_reach, "none", settings, 2, "packed", 0)
+    assert record.stopped == "failures" and len(calls) == settings.max_failures == 2
+    assert record.grasps == 2 and record.successes == 0 and record.cleared == 0
+    assert [r.failure_stage for r in record.rounds] == ["unreachable", "unreachable"]
+    summary = summarise([record.to_json()])[0]
+    assert summary["success_rate"] == 0.0 and summary["failures"] == {"unreachable": 2}
 
 
 def test_every_method_plans_on_the_image_and_names_the_right_objects() -> None:

@@ -106,8 +106,8 @@ def test_a_tiny_run_writes_every_output_and_repeats_exactly(tmp_path: Path) -> N
         assert list(methods) == cfg["methods"]
         for m in methods.values():
             low, high = m["success_wilson_95"]
-            assert m["scenes"] == cfg["scenes"] and 1 <= m["grasps"] <= cfg["max_rounds"] * cfg["scenes"]
-            assert low <= m["success_rate"] <= high and 0.0 <= m["cleared_rate"] <= 1.0
+            assert m["scenes"] == cfg["scenes"] and 0 <= m["grasps"] <= m["rounds"] <= cfg["max_rounds"] * cfg["scenes"]
+            assert (m["grasps"] == 0 or low <= m["success_rate"] <= high) and 0.0 <= m["cleared_rate"] <= 1.0
             assert m["objects"] <= cfg["objects"] * cfg["scenes"]
     assert metrics["comparisons"] == {}  # no headline method: nothing to pair
     assert metrics["hardware"] and metrics["seconds"] > 0 and metrics["settings"]["methods"] == cfg["methods"]
@@ -117,7 +117,7 @@ def test_a_tiny_run_writes_every_output_and_repeats_exactly(tmp_path: Path) -> N
     table = pq.read_table(out / "rounds.parquet")
     assert table.schema.equals(ROUND_SCHEMA)
     rows = table.to_pylist()
-    assert len(rows) == sum(m["grasps"] for ms in metrics["layouts"].values() for m in ms.values())
+    assert len(rows) == sum(m["rounds"] for ms in metrics["layouts"].values() for m in ms.values())
     for r in rows:
         assert (r["failure_stage"] is None) == r["success"] and r["log"].startswith(str(logs))
     for layout in cfg["layouts"]:
@@ -138,7 +138,7 @@ def test_a_tiny_run_writes_every_output_and_repeats_exactly(tmp_path: Path) -> N
 def _record(method: str, index: int, cleared: int, rounds: list[bool]) -> dict:
     return {"layout": "packed", "index": index, "seed": 1, "method": method, "objects": ["a", "b", "c"],
             "stopped": "rounds", "wall_s": 1.0, "grasps": len(rounds), "successes": sum(rounds), "cleared": cleared,
-            "rounds": [{"success": s, "failure_stage": None if s else "no_grasp", "cleared": []} for s in rounds]}
+            "rounds": [{"success": s, "failure_stage": None if s else "slipped_on_lift", "cleared": []} for s in rounds]}
 
 
 def test_the_metrics_have_no_nan_and_the_report_section_follows_from_them() -> None:

@@ -227,15 +227,15 @@ def test_clear_table_artifacts(tiny_repo: Path) -> None:
         assert set(methods) == set(cfg["methods"])
         for m in methods.values():
             low, high = m["success_wilson_95"]
-            assert m["scenes"] == cfg["scenes"] and 1 <= m["grasps"] <= cfg["scenes"] * cfg["max_rounds"]
-            assert low <= m["success_rate"] <= high and set(m["failures"]) <= set(FAILURE_STAGES)
+            assert m["scenes"] == cfg["scenes"] and 0 <= m["grasps"] <= m["rounds"] <= cfg["scenes"] * cfg["max_rounds"]
+            assert (m["grasps"] == 0 or low <= m["success_rate"] <= high) and set(m["failures"]) <= set(FAILURE_STAGES)
     # dsqnet_vis paired with every other method over the same scenes, with exact p values.
     for layout in cfg["layouts"]:
         pairs = metrics["comparisons"][layout]
         assert set(pairs) == set(cfg["methods"]) - {"dsqnet_vis"}
         assert all(c["scenes"] == cfg["scenes"] and 0 <= c["cleared"]["p"] <= 1 for c in pairs.values())
     rows = pq.read_table(tiny_repo / "reports/clear_table/rounds.parquet").to_pylist()
-    assert len(rows) == sum(m["grasps"] for ms in metrics["layouts"].values() for m in ms.values())
+    assert len(rows) == sum(m["rounds"] for ms in metrics["layouts"].values() for m in ms.values())
     for r in rows:
         assert (r["failure_stage"] is None) == r["success"]
         log = read_trial_log(tiny_repo / r["log"])

@@ -8,7 +8,7 @@ Each round (:func:`clear_table`):
    clearing area). The noise of round r is drawn from ``rng_for(seed, "clutter-view", r)``, so
    every method meets the same first image of a scene.
 2. **Plan.** The method's ranked grasps over the whole scene (:mod:`dsq.clutter.planning`);
-   none: ``no_grasp``.
+   none: ``no_grasp``, and the scene ends there (below).
 3. **Reach.** The trials' reachability test (:func:`dsq.trials.trial.reachable`: IK for the
    pre-grasp, the straight-line approach, lift, rise and carry; the first
    ``max_attempts`` grasps of the ranking, each either way round); none: ``unreachable``.
@@ -25,9 +25,13 @@ Each round (:func:`clear_table`):
    out (cleared), every object that left the clearing area or the table is taken out too
    (lost: not cleared).
 
-The loop stops when the table is clear (``cleared``), after ``max_failures`` failed rounds in
-a row (``failures``) or after ``max_rounds`` rounds (``rounds``). Everything is seeded and
-the physics is deterministic, so the same scene, method and seed give the same records.
+The loop stops when the table is clear (``cleared``), after ``max_failures`` failed grasps in
+a row (``failures``), when the method finds no grasp (``no_grasp``) or after ``max_rounds``
+rounds (``rounds``). As in VGN's ``clutter_removal.py`` ("no detections found, abort this
+round"), a round without a grasp ends the scene and is no grasp tried; a round whose grasps
+are all unreachable is a failed one (the method proposed grasps and none could be done).
+Everything is seeded and the physics is deterministic, so the same scene, method and seed
+give the same records.
 
 A :class:`SceneRecord` holds the rounds (:class:`RoundRecord`: planned and grasped object,
 success, failure stage, what was cleared and lost, timings); its ``grasps``, ``successes``,
@@ -74,7 +78,7 @@ __all__ = [
 ]
 
 #: Why a scene's loop ended.
-STOP_REASONS: tuple[str, ...] = ("cleared", "failures", "rounds")
+STOP_REASONS: tuple[str, ...] = ("cleared", "failures", "no_grasp", "rounds")
 
 
 @dataclass(frozen=True)
@@ -131,9 +135,9 @@ class SceneRecord:
 
     @property
     def grasps(self) -> int:
-        """Grasps tried: every round (one that found no grasp, or none reachable, is a failed
-        one, as VGN counts it)."""
-        return len(self.rounds)
+        """Grasps tried: every round but one that found no grasp (the scene's last, as in VGN);
+        one whose grasps were all unreachable is a failed grasp."""
+        return sum(r.failure_stage != "no_grasp" for r in self.rounds)
 
     @property
     def successes(self) -> int:
@@ -328,9 +332,15 @@ def clear_table(scene: ClutterScene, planner: Planner, method: str, settings: Ro
         if not scene.active.any() or in_row >= settings.max_failures:
             break
         record.rounds.append(_round(scene, planner, settings, seed, r, area, recorder, log))
+        if record.rounds[-1].failure_stage == "no_grasp":
+            break  # VGN: no grasp found, the scene ends (module docstring)
         in_row = 0 if record.rounds[-1].success else in_row + 1
-    record.stopped = "cleared" if not scene.active.any() else ("failures" if in_row >= settings.max_failures
-                                                                else "rounds")
+    if not scene.active.any():
+        record.stopped = "cleared"
+    elif record.rounds and record.rounds[-1].failure_stage == "no_grasp":
+        record.stopped = "no_grasp"
+    else:
+        record.stopped = "failures" if in_row >= settings.max_failures else "rounds"
     record.wall_s = time.perf_counter() - started
     if log is not None:
         done = record.stopped == "cleared"

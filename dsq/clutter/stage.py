@@ -50,8 +50,9 @@ __all__ = [
 
 _SUMMARY_HEAD: tuple[str, ...] = (
     "layout", "method", "scenes", "grasps", "successes", "success_rate", "success_low", "success_high",
+    "rounds", "success_rate_rounds",
     "objects", "cleared", "cleared_rate", "cleared_low", "cleared_high", "cleared_scene_mean",
-    "stopped_cleared", "stopped_failures", "stopped_rounds",
+    "stopped_cleared", "stopped_failures", "stopped_no_grasp", "stopped_rounds",
 )
 
 
@@ -148,10 +149,11 @@ def summary_rows(summary: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
             "layout": s["layout"], "method": s["method"], "scenes": s["scenes"], "grasps": s["grasps"],
             "successes": s["successes"], "success_rate": s["success_rate"],
             "success_low": s["success_wilson_95"][0], "success_high": s["success_wilson_95"][1],
+            "rounds": s["rounds"], "success_rate_rounds": s["success_rate_rounds"],
             "objects": s["objects"], "cleared": s["cleared"], "cleared_rate": s["cleared_rate"],
             "cleared_low": s["cleared_wilson_95"][0], "cleared_high": s["cleared_wilson_95"][1],
             "cleared_scene_mean": s["cleared_scene_mean"],
-            **{f"stopped_{k}": s["stopped"].get(k, 0) for k in ("cleared", "failures", "rounds")},
+            **{f"stopped_{k}": s["stopped"].get(k, 0) for k in ("cleared", "failures", "no_grasp", "rounds")},
             **{stage: s["failures"].get(stage, 0) for stage in FAILURE_STAGES},
             "wall_s_median": s["wall_s_median"],
         })

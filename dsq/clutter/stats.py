@@ -2,10 +2,11 @@
 the percent cleared with Wilson 95 % intervals, the failure stages, and paired tests of the
 headline method against every other over the same scenes.
 
-- **Grasp success rate** = successes / grasps tried, pooled over the layout's scenes; every
-  round counts as a grasp tried, including those that found no grasp or no reachable one
-  (VGN counts a round without a grasp as a failure too). Wilson interval
-  (:func:`dsq.trials.trial_stats.wilson_interval`).
+- **Grasp success rate** = successes / grasps tried, pooled over the layout's scenes; a
+  round whose grasps were all unreachable counts as a failed grasp, a round that found no
+  grasp ends the scene and is no grasp tried (VGN's ``clutter_removal.py``). Wilson interval
+  (:func:`dsq.trials.trial_stats.wilson_interval`). ``success_rate_rounds`` = successes /
+  rounds counts that last round as a failure too: the stricter figure, beside it.
 - **Percent cleared** = objects that ended in the bin / objects on the table at the start,
   pooled over the scenes; its Wilson interval treats objects as independent, which they are
   not within a scene (read it as a rough band); the per-scene mean is given beside it, and
@@ -38,6 +39,7 @@ HEADLINE_METHOD = "dsqnet_vis"
 def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     """One row per (layout, method) of :meth:`dsq.clutter.rounds.SceneRecord.to_json` records,
     in the order they first appear (module docstring)."""
+    from dsq.clutter.rounds import STOP_REASONS
     from dsq.trials.trial import FAILURE_STAGES
 
     rows = []
@@ -45,6 +47,7 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
     for layout, method in keys:
         mine = [r for r in records if r["layout"] == layout and r["method"] == method]
         grasps = sum(r["grasps"] for r in mine)
+        rounds = sum(len(r["rounds"]) for r in mine)
         successes = sum(r["successes"] for r in mine)
         objects = sum(len(r["objects"]) for r in mine)
         cleared = sum(r["cleared"] for r in mine)
@@ -62,11 +65,12 @@ def summarise(records: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
         rows.append({
             "layout": layout, "method": method, "scenes": len(mine), "grasps": grasps, "successes": successes,
             "success_rate": successes / grasps if grasps else float("nan"), "success_wilson_95": [low, high],
+            "rounds": rounds, "success_rate_rounds": successes / rounds if rounds else float("nan"),
             "objects": objects, "cleared": cleared, "cleared_rate": cleared / objects if objects else float("nan"),
             "cleared_wilson_95": [c_low, c_high],
             "cleared_scene_mean": float(np.mean([r["cleared"] / max(1, len(r["objects"])) for r in mine])),
             "failures": {s: stages.count(s) for s in FAILURE_STAGES if s in stages},
-            "stopped": {s: sum(r["stopped"] == s for r in mine) for s in ("cleared", "failures", "rounds")},
+            "stopped": {s: sum(r["stopped"] == s for r in mine) for s in STOP_REASONS},
             "left_on_table": dict(sorted(left.items(), key=lambda item: (-item[1], item[0]))),
             "wall_s_median": float(np.median([r["wall_s"] for r in mine])),
         })

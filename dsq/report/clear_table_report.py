@@ -60,13 +60,16 @@ def _layout_table(layout: str, rows: dict[str, dict[str, Any]], methods: list[st
     shown = [m for m in methods if m in rows]
     scenes = max((rows[m]["scenes"] for m in shown), default=0)
     lines = [f"### {layout.capitalize()} ({_scenes(scenes)})", "",
-             f"| method | grasp success [95 % CI] | cleared [95 % CI] | failure stages | paired with {label(ours)} |",
-             "|---|---|---|---|---|"]
+             f"| method | grasp success [95 % CI] | per round | cleared [95 % CI] | failure stages | "
+             f"paired with {label(ours)} |",
+             "|---|---|---|---|---|---|"]
     for m in shown:
         r = rows[m]
         name = f"**{label(m)}**" if m == ours else label(m)
+        per_round = (f"{r['successes']}/{r['rounds']} = {100 * r['success_rate_rounds']:.1f} %"
+                     if r.get("success_rate_rounds") is not None else "—")
         lines.append(f"| {name} | {_rate(r['successes'], r['grasps'], r['success_rate'], r['success_wilson_95'])} | "
-                     f"{_rate(r['cleared'], r['objects'], r['cleared_rate'], r['cleared_wilson_95'])} | "
+                     f"{per_round} | {_rate(r['cleared'], r['objects'], r['cleared_rate'], r['cleared_wilson_95'])} | "
                      f"{_failures(r['failures'])} | {'' if m == ours else _paired(comparisons.get(m))} |")
     sentences = " ".join(cleared_sentence(ours, other, comparisons[other])
                          for other in ("hull", "obb") if other in comparisons)
@@ -87,10 +90,13 @@ def clear_table_section(metrics: dict[str, Any]) -> str:
 Scenes of {s['objects']} objects drawn from {pool}, packed (standing side by side) or piled
 (dropped into a box that is then taken away). Each method clears every scene round by round:
 one depth image from the fixed camera, its best reachable grasp, whatever lands in the bin
-taken out, until the table is clear, {s['max_failures']} failures in a row or {s['max_rounds']} rounds
-(docs/clear_table.md). Grasp success = successes / grasps tried (every round counts, one that
-found no grasp too); cleared = objects in the bin / objects on the table at the start; both
-with Wilson 95 % intervals (the cleared one takes objects as independent: a rough band). The
+taken out, until the table is clear, {s['max_failures']} failed grasps in a row, a round without a
+grasp or {s['max_rounds']} rounds (docs/clear_table.md). Grasp success = successes / grasps tried: as in
+VGN's `clutter_removal.py`, a round that finds no grasp ends the scene and is no grasp tried,
+one whose grasps are all unreachable is a failed grasp; "per round" counts the round without
+a grasp as a failure too (successes / rounds), the stricter figure. Cleared = objects in the
+bin / objects on the table at the start. Both rates with Wilson 95 % intervals (the cleared
+one takes objects as independent: a rough band). The
 methods meet the same scenes, so **{label(ours)}** is paired with each other method: McNemar's
 exact test on the first grasp, and the exact sign test on the objects cleared per scene (the
 headline test: it covers the whole loop, and a scene is the independent unit). A cell
