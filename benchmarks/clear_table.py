@@ -14,8 +14,10 @@ stage checks them.
 household set, packed (standing side by side) or piled (dropped into a box that is then
 taken away); each method clears every scene round by round — one depth image from the fixed
 camera, the method's best reachable grasp, executed with the trials' motion, whatever lands
-in the bin taken out — until the table is clear, 2 failures in a row or 10 rounds. Prints per
-layout and method the grasp success rate (successes / grasps tried) and the percent cleared
+in the bin taken out — until the table is clear, 2 failed grasps in a row, a round without a
+grasp (VGN's rule: it ends the scene and is no grasp tried) or 10 rounds. Prints per layout
+and method the grasp success rate (successes / grasps tried; per round beside it, the round
+without a grasp counted as a failure) and the percent cleared
 (objects in the bin / objects), both with Wilson 95 % intervals, the failure stages, paired
 tests of dsqnet_vis (the issue's "sdsfn") against each other method over the same scenes
 (McNemar's exact test on the first grasp; the exact sign test on the objects cleared per
@@ -59,14 +61,16 @@ def _methods(text: str) -> tuple[str, ...]:
 
 
 def _table(summary: list[dict], comparisons: list[dict]) -> str:
-    lines = [f"{'layout':7} {'method':10} {'scenes':>6} {'grasp success':>28} {'cleared':>28}  failures"]
+    lines = [f"{'layout':7} {'method':10} {'scenes':>6} {'grasp success':>28} {'per round':>18} {'cleared':>28}  failures"]
     for row in summary:
         lo, hi = row["success_wilson_95"]
         clo, chi = row["cleared_wilson_95"]
         success = f"{row['successes']}/{row['grasps']} = {100 * row['success_rate']:5.1f} % [{100 * lo:.0f}, {100 * hi:.0f}]"
+        per_round = f"{row['successes']}/{row['rounds']} = {100 * row['success_rate_rounds']:5.1f} %"
         cleared = f"{row['cleared']}/{row['objects']} = {100 * row['cleared_rate']:5.1f} % [{100 * clo:.0f}, {100 * chi:.0f}]"
         failures = ", ".join(f"{k} {v}" for k, v in row["failures"].items()) or "-"
-        lines.append(f"{row['layout']:7} {row['method']:10} {row['scenes']:6d} {success:>28} {cleared:>28}  {failures}")
+        lines.append(f"{row['layout']:7} {row['method']:10} {row['scenes']:6d} {success:>28} {per_round:>18} "
+                     f"{cleared:>28}  {failures}")
         if row["left_on_table"]:
             left = ", ".join(f"{name} {n}" for name, n in row["left_on_table"].items())
             lines.append(f"{'':7} {'':10} left on the table: {left}")
