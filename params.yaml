@@ -160,7 +160,8 @@ grasp:
 # layout of `objects` objects drawn from `sets` (thesis: the Table 4.3 objects, `instances` YCB-sized
 # instances each; household: the household meshes); every method clears every scene round by round
 # (one depth image, its best reachable grasp of the first `max_attempts`, `grasp_samples` per object)
-# until the table is clear, `max_failures` failures in a row or `max_rounds` rounds.
+# until the table is clear, `max_failures` failed grasps in a row, a round without a grasp
+# (VGN's rule) or `max_rounds` rounds.
 clear_table:
   layouts: [packed, pile]
   scenes: 20

@@ -265,7 +265,7 @@ CLEAR_TABLE: list[Field] = [
     Field("clear_table.max_attempts", "int", 1, 1000),
     # A scene's loop ends after this many rounds, ...
     Field("clear_table.max_rounds", "int", 1, 100),
-    # ... after this many failed rounds in a row, or when the table is clear.
+    # ... after this many failed grasps in a row, when a round finds no grasp, or when the table is clear.
     Field("clear_table.max_failures", "int", 1, 100),
     # Worker processes, one scene at a time each (the records do not depend on their number).
     Field("clear_table.workers", "int", 1, 64),

@@ -85,7 +85,8 @@ STOP_REASONS: tuple[str, ...] = ("cleared", "failures", "no_grasp", "rounds")
 class RoundSettings:
     """The loop's settings: ``trial`` (the trials' motion and reach settings and scene
     config), ``render`` (the camera), ``layout`` (its clearing area), at most ``max_rounds``
-    rounds, stop after ``max_failures`` failures in a row."""
+    rounds, stop after ``max_failures`` failed grasps in a row (and after a round without a
+    grasp, :func:`clear_table`)."""
 
     trial: TrialSettings
     render: RenderSettings

@@ -7,7 +7,6 @@ import math
 from typing import Any, Sequence
 
 import numpy as np
-from scipy.spatial.transform import Rotation
 
 from dsq import environment
 from dsq.trial_log.schema import _VERSIONED_PACKAGES, LOG_EPOCH_NS, TrialLogError
@@ -54,13 +53,23 @@ def _array_of(value: Any, shape: tuple[int | None, ...], what: str) -> np.ndarra
     return array
 
 
+_LAST_ROW = np.array([0.0, 0.0, 0.0, 1.0])
+_EYE3 = np.eye(3)
+
+
+def _close(a: np.ndarray, b: np.ndarray, atol: float) -> bool:
+    """``np.allclose(a, b, atol=atol)`` for finite arrays (|a − b| <= atol + 1e-5 · |b|),
+    written out: np.allclose costs about 40 µs a call, and every logged pose is checked."""
+    return bool((np.abs(a - b) <= atol + 1e-5 * np.abs(b)).all())
+
+
 def _rigid(value: Any, what: str) -> np.ndarray:
     """A finite 4×4 rigid transform (proper rotation, last row 0 0 0 1)."""
     pose = _array_of(value, (4, 4), what)
     rot = pose[:3, :3]
-    if not np.allclose(pose[3], [0.0, 0.0, 0.0, 1.0], atol=1e-9):
+    if not _close(pose[3], _LAST_ROW, 1e-9):
         raise TrialLogError(f"{what} must have last row [0, 0, 0, 1]")
-    if not np.allclose(rot @ rot.T, np.eye(3), atol=1e-5) or np.linalg.det(rot) <= 0:
+    if not _close(rot @ rot.T, _EYE3, 1e-5) or np.linalg.det(rot) <= 0:
         raise TrialLogError(f"{what} rotation is not a proper rotation matrix")
     return pose
 
@@ -99,8 +108,16 @@ def _encode(message: dict[str, Any]) -> bytes:
 
 
 def _quaternion(rot: np.ndarray) -> dict[str, float]:
-    """Rotation matrix (3, 3) → Foxglove quaternion (x, y, z, w), w >= 0."""
-    x, y, z, w = Rotation.from_matrix(rot).as_quat()
+    """Rotation matrix (3, 3) → Foxglove quaternion (x, y, z, w), w >= 0.
+
+    MuJoCo's ``mju_mat2Quat`` (about 1 µs; scipy's ``Rotation.from_matrix`` takes 60 µs, and
+    the trials log a pose 25 times a simulated second). Imported here: the log's readers need
+    no simulator."""
+    import mujoco
+
+    wxyz = np.empty(4)
+    mujoco.mju_mat2Quat(wxyz, np.ascontiguousarray(rot, dtype=np.float64).reshape(9))
+    w, x, y, z = wxyz
     if w < 0:
         x, y, z, w = -x, -y, -z, -w
     return {"x": float(x), "y": float(y), "z": float(z), "w": float(w)}

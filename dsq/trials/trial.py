@@ -196,13 +196,16 @@ class Recorder:
         self.pose: Callable[[], np.ndarray | None] = pose if pose is not None else (lambda: object_pose(scene))
         self.every = max(1, int(round(1.0 / (rate * scene.model.opt.timestep))))
         self.count = 0
+        # The model is the scene's for good: its joints' addresses are looked up once.
+        self._arm = panda.arm_qpos_indices(scene.model)
+        self._fingers = panda.finger_qpos_indices(scene.model)
 
     def __call__(self, data: mujoco.MjData) -> None:
         self.count += 1
         if self.log is None or self.count % self.every:
             return
-        m = self.scene.model
-        self.log.joint_state(data.time, data.qpos[panda.arm_qpos_indices(m)], panda.gripper_width(m, data))
+        # The finger width as panda.gripper_width gives it: q_finger1 + q_finger2.
+        self.log.joint_state(data.time, data.qpos[self._arm], float(data.qpos[self._fingers].sum()))
         pose = self.pose()
         if pose is not None:
             self.log.object_pose(data.time, pose)
