@@ -11,7 +11,8 @@ import pytest
 import trimesh
 
 from dsq.cloud.io import CloudError, read_cloud, write_cloud_ply
-from dsq.cloud.ply import PlyElement, ply_layout, read_ply_vertices
+from dsq.cloud.ply import read_ply_vertices
+from dsq.input_limits import PlyElement, ply_layout
 
 
 def _trimesh_vertices(path: Path) -> np.ndarray:

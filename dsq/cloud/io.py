@@ -25,7 +25,7 @@ from pathlib import Path
 import numpy as np
 
 from dsq.atomic import atomic_file
-from dsq.cloud.ply import ply_layout, read_ply_vertices
+from dsq.cloud.ply import read_ply_vertices
 from dsq.errors import DsqError
 from dsq.input_limits import (
     MAX_CLOUD_BYTES,
@@ -34,6 +34,7 @@ from dsq.input_limits import (
     check_npy_size,
     check_ply_size,
     count_lines,
+    ply_layout,
 )
 
 #: Supported file extensions (lower case), in the order error messages list them.

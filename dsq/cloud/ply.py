@@ -1,4 +1,5 @@
-"""A PLY file's layout from its header, and its vertices read with numpy alone.
+"""A PLY file's vertices read with numpy alone, from its header's layout
+(:func:`dsq.input_limits.ply_layout`).
 
 Reading a cloud must not import trimesh: its import costs about 0.4 s, a fifth of the command
 line's start-up target (docs/performance.md, "Start-up"). :func:`read_ply_vertices` reads the
@@ -11,71 +12,13 @@ the same numbers (``tests/test_cloud_ply.py``).
 
 from __future__ import annotations
 
-from dataclasses import dataclass
 from pathlib import Path
 
 import numpy as np
 
-__all__ = ["PlyElement", "PlyLayout", "ply_layout", "read_ply_vertices"]
+from dsq.input_limits import PlyLayout
 
-#: PLY scalar types → numpy type codes (without byte order).
-PLY_SCALAR_TYPES: dict[str, str] = {
-    "char": "i1", "int8": "i1", "uchar": "u1", "uint8": "u1",
-    "short": "i2", "int16": "i2", "ushort": "u2", "uint16": "u2",
-    "int": "i4", "int32": "i4", "uint": "u4", "uint32": "u4",
-    "float": "f4", "float32": "f4", "double": "f8", "float64": "f8",
-}
-#: How much of a file is searched for ``end_header``.
-HEADER_BYTES = 64 << 10
-
-
-@dataclass(frozen=True)
-class PlyElement:
-    """One element of a PLY header: its name, declared count and properties as (name, numpy
-    type code); a list property, or a scalar of an unknown type, has the type ``None``."""
-
-    name: str
-    count: int
-    properties: tuple[tuple[str, str | None], ...]
-
-    @property
-    def record_bytes(self) -> int | None:
-        """Bytes per record in a binary file, or ``None`` when a property's size varies."""
-        if any(code is None for _, code in self.properties):
-            return None
-        return sum(int(code[1]) for _, code in self.properties)  # type: ignore[index]
-
-
-@dataclass(frozen=True)
-class PlyLayout:
-    """A PLY header: ``format`` (``ascii``, ``binary_little_endian`` or
-    ``binary_big_endian``), its elements in file order, and the header's length in bytes."""
-
-    format: str
-    elements: tuple[PlyElement, ...]
-    header_bytes: int
-
-
-def ply_layout(path: str | Path) -> PlyLayout | None:
-    """The layout the header of ``path`` declares, or ``None`` when the file does not start
-    with ``ply`` or has no ``end_header`` in its first :data:`HEADER_BYTES`."""
-    with open(path, "rb") as handle:
-        head = handle.read(HEADER_BYTES)
-    end = head.find(b"end_header")
-    if not head.startswith(b"ply") or end < 0:
-        return None
-    length = head.index(b"\n", end) + 1 if b"\n" in head[end:] else len(head)
-    fmt, elements = "", []
-    for line in head[:end].decode("ascii", errors="replace").splitlines():
-        words = line.split()
-        if words[:1] == ["format"] and len(words) > 1:
-            fmt = words[1]
-        elif words[:1] == ["element"] and len(words) == 3 and words[2].isdigit():
-            elements.append((words[1], int(words[2]), []))
-        elif words[:1] == ["property"] and elements and len(words) >= 3:
-            code = PLY_SCALAR_TYPES.get(words[1]) if len(words) == 3 else None
-            elements[-1][2].append((words[-1], code))
-    return PlyLayout(fmt, tuple(PlyElement(name, count, tuple(props)) for name, count, props in elements), length)
+__all__ = ["read_ply_vertices"]
 
 
 def read_ply_vertices(path: str | Path, layout: PlyLayout) -> np.ndarray | None:
