@@ -110,12 +110,13 @@ def _count(value: Any, name: str) -> int:
     return int(value)
 
 
-def _noted(checked: CheckedCloud) -> CheckedCloud:
-    """``checked``, its notes logged (the command prints them on stderr)."""
+def _noted(checked: CheckedCloud, which: str = "") -> CheckedCloud:
+    """``checked``, its notes logged (the command prints them on stderr), each after ``which``
+    (e.g. ``"cloud 2: "`` when several clouds are checked at once)."""
     if checked.removed:
-        _LOG.info("removed %d of %d points as outliers", checked.removed, checked.read)
+        _LOG.info("%sremoved %d of %d points as outliers", which, checked.removed, checked.read)
     if checked.unused_support is not None:
-        _LOG.info("the refinement does not use the table: %s", checked.unused_support)
+        _LOG.info("%sthe refinement does not use the table: %s", which, checked.unused_support)
     return checked
 
 
@@ -172,8 +173,8 @@ class Dsq:
         than one cloud. Each cloud's DSQs are those :meth:`recognise` gives it to float32
         rounding (the batch sums in another order), not bit for bit."""
         plane, sensor = _table(table), _viewpoint(viewpoint)
-        checked = [_noted(check_for_recognise(check_points(points), sensor, plane, remove_outliers=remove_outliers))
-                   for points in clouds]
+        checked = [_noted(check_for_recognise(check_points(points), sensor, plane, remove_outliers=remove_outliers),
+                          f"cloud {k}: ") for k, points in enumerate(clouds)]
         if plane is not None and sensor is None:
             _LOG.info("the table is not used without a viewpoint: it constrains the refinement only")
         return estimate_many(self.recogniser, checked) if checked else []

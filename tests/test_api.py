@@ -254,3 +254,12 @@ def test_recognise_many_gives_each_cloud_its_own_estimate(cloud, model: Dsq) -> 
     # A bad cloud is refused with the command's line before any cloud is estimated.
     with pytest.raises(CloudError, match="point cloud"):
         model.recognise_many([points, np.full((50, 3), np.nan)])
+
+
+def test_recognise_many_names_the_cloud_of_each_note(cloud, model: Dsq, caplog) -> None:
+    _, points = cloud
+    far = np.array([[5.0, 5.0, 5.0]])  # one point far off each cloud: an outlier the filter removes
+    with caplog.at_level("INFO", logger="dsq.api"):
+        model.recognise_many([np.vstack([points, far]), np.vstack([points[::2], far])])
+    notes = [r.getMessage() for r in caplog.records if "outliers" in r.getMessage()]
+    assert [n.split(":")[0] for n in notes] == ["cloud 0", "cloud 1"], notes
