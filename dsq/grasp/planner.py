@@ -175,8 +175,8 @@ GRIP_FORCE = 70.0
 #: the pads' sliding friction (top of the tabulated dry sliding ranges, Lust, *CDA3000
 #: Engineering Guide*, Table 7.21: wood on wood μ_k 0.30–0.50, steel on plastic μ_s 0.20–0.45);
 PAD_FRICTION = 0.5
-#: and the radius (m) of a pad's contact patch, half the 18 mm pad of the Franka finger's
-#: collision mesh; a uniform-pressure disc of radius r transmits at most (2/3)·μ·r·F of torque
+#: and the radius (m) of a pad's contact patch, a disc just inside the flat 17.5 × 17.4 mm pad of
+#: the Franka finger's collision mesh (half its side: 8.7 mm); a uniform-pressure disc of radius r transmits at most (2/3)·μ·r·F of torque
 #: about its normal (Howe & Cutkosky, "Practical force-motion models for sliding
 #: manipulation", IJRR 1996).
 PAD_RADIUS = 0.008

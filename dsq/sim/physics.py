@@ -21,7 +21,8 @@ moves when the grip force or the finger friction is changed.
 - **Torsional friction (2/3)·μ·r.** The largest torque about the contact normal that a
   circular patch of radius r under uniform pressure can transmit (Howe & Cutkosky, "Practical
   force-motion models for sliding manipulation", IJRR 1996, eq. for the uniform-pressure
-  disc); r = 8 mm, half the 18 mm pad of the Franka finger's collision mesh: 2.7 mm.
+  disc); r = 8 mm, a disc just inside the flat 17.5 × 17.4 mm pad of the Franka finger's
+  collision mesh: 2.7 mm.
 - **Rolling resistance 2 mm** (MuJoCo's rolling coefficient is the lever arm f of rolling
   friction, a length): "plastic on steel f = 2.0 mm" (Lust, Table 7.22); the balls of the
   trials are leather, felt-covered rubber and fruit rolling on a wooden table top, the
@@ -54,7 +55,8 @@ GRIP_FORCE = 70.0
 GRIP_FORCE_MAX = 140.0
 #: Sliding friction coefficient of the finger pads and of the objects (see the module docstring).
 SLIDING_FRICTION = 0.5
-#: Radius (m) of a finger pad's contact patch: half the pad's 18 mm length.
+#: Radius (m) of a finger pad's contact patch: a disc just inside the flat 17.5 × 17.4 mm pad of
+#: the finger's collision mesh (half its side: 8.7 mm).
 FINGER_PAD_RADIUS = 0.008
 #: Lever arm (m) of rolling friction, Lust Table 7.22 (plastic on steel).
 ROLLING_LEVER_ARM = 0.002
@@ -91,7 +93,7 @@ class TrialPhysics:
             if not 0.0 < getattr(self, name) <= 2.0:
                 raise ValueError(f"{name} {getattr(self, name)} outside (0, 2]")
         if not 0.0 < self.pad_radius <= 0.02:
-            raise ValueError(f"pad_radius {self.pad_radius} m outside (0, 0.02] (the Franka pad is 18 mm long)")
+            raise ValueError(f"pad_radius {self.pad_radius} m outside (0, 0.02] (the Franka pad is 17.5 mm long)")
 
     @property
     def finger(self) -> tuple[float, float, float]:

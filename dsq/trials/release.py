@@ -27,7 +27,8 @@ from dsq.shape.surface import dsq_mesh
 
 __all__ = ["FINGERTIP_BELOW_GRIP", "RELEASE_CLEARANCE", "known_shape", "release_grip_pose"]
 
-#: How far (m) the fingertips reach below the grip point (the pads are 18 mm long).
+#: How far (m) the fingertips reach below the grip point (the 17.5 mm pads put the tips 8.75 mm
+#: below it; 10 mm keeps a margin).
 FINGERTIP_BELOW_GRIP = 0.01
 #: Clearance (m) of the released object above the bin's floor, or of the fingertips above its rim.
 RELEASE_CLEARANCE = 0.03
