@@ -88,11 +88,13 @@ class PlyElement:
 @dataclass(frozen=True)
 class PlyLayout:
     """A PLY header: ``format`` (``ascii``, ``binary_little_endian`` or
-    ``binary_big_endian``), its elements in file order, and the header's length in bytes."""
+    ``binary_big_endian``), its elements in file order, and the header's length in bytes and
+    in lines."""
 
     format: str
     elements: tuple[PlyElement, ...]
     header_bytes: int
+    header_lines: int
 
 
 def ply_layout(path: str | Path) -> PlyLayout | None:
@@ -114,7 +116,8 @@ def ply_layout(path: str | Path) -> PlyLayout | None:
         elif words[:1] == ["property"] and elements and len(words) >= 3:
             code = PLY_SCALAR_TYPES.get(words[1]) if len(words) == 3 else None
             elements[-1][2].append((words[-1], code))
-    return PlyLayout(fmt, tuple(PlyElement(name, count, tuple(props)) for name, count, props in elements), length)
+    return PlyLayout(fmt, tuple(PlyElement(name, count, tuple(props)) for name, count, props in elements), length,
+                     head[:length].count(b"\n"))
 
 
 
@@ -128,6 +131,10 @@ def count_lines(path: Path, start: int = 0) -> int:
     return count
 
 
+def _summary(layout: PlyLayout) -> tuple[str, dict[str, tuple[int, int | None]], int]:
+    return layout.format, {e.name: (e.count, e.record_bytes) for e in layout.elements}, layout.header_bytes
+
+
 def ply_header(path: Path) -> tuple[str, dict[str, tuple[int, int | None]], int]:
     """A PLY's format, its elements as name → (declared count, bytes per element or None
     when it has list properties), and the header's length in bytes; :class:`InputSizeError`
@@ -135,13 +142,14 @@ def ply_header(path: Path) -> tuple[str, dict[str, tuple[int, int | None]], int]
     layout = ply_layout(path)
     if layout is None:
         raise InputSizeError(f"{path}: not a PLY file (no 'ply' ... 'end_header' header)")
-    return layout.format, {e.name: (e.count, e.record_bytes) for e in layout.elements}, layout.header_bytes
+    return _summary(layout)
 
 
-def check_ply_size(path: Path, element: str, limit: int, what: str) -> int:
+def check_ply_size(path: Path, element: str, limit: int, what: str, layout: PlyLayout | None = None) -> int:
     """The declared count of ``element`` in the PLY ``path``, refused above ``limit`` or
-    when a binary file is shorter than its fixed-size elements need."""
-    fmt, elements, length = ply_header(path)
+    when a binary file is shorter than its fixed-size elements need; ``layout``: its header,
+    when the caller has read it already."""
+    fmt, elements, length = ply_header(path) if layout is None else _summary(layout)
     count = elements.get(element, (0, 0))[0]
     if count > limit:
         raise InputSizeError(f"{path}: declares {count:,} {what}; at most {limit:,} are read")

@@ -59,10 +59,10 @@ def _short(exc: BaseException) -> str:
 
 
 def _read_ply(path: Path) -> np.ndarray:
-    declared = check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points")
-    layout = ply_layout(path)
-    if layout is None:  # changed since the size check read it
+    layout = ply_layout(path)  # read once: the size checks and the reader work from it
+    if layout is None:
         raise _fail(path, "not a PLY file (no 'ply' ... 'end_header' header)")
+    declared = check_ply_size(path, "vertex", MAX_CLOUD_POINTS, "points", layout)
     if layout.format == "ascii" and count_lines(path, layout.header_bytes) < declared:
         raise _fail(path, f"truncated PLY (declares {declared:,} points, holds fewer lines)")
     try:

@@ -38,9 +38,10 @@ def read_ply_vertices(path: str | Path, layout: PlyLayout) -> np.ndarray | None:
     if vertex.count == 0:
         return np.zeros((0, 3))
     if layout.format == "ascii":
-        rows = np.loadtxt(path, dtype=np.float64, max_rows=vertex.count, ndmin=2,
-                          usecols=[columns.index(axis) for axis in "xyz"],
-                          **_ascii_skip(path, layout, index))
+        # The vertex rows follow the header and one line per record of each element before them.
+        skip = layout.header_lines + sum(element.count for element in layout.elements[:index])
+        rows = np.loadtxt(path, dtype=np.float64, skiprows=skip, max_rows=vertex.count, ndmin=2,
+                          usecols=[columns.index(axis) for axis in "xyz"])
         if rows.shape[0] != vertex.count:
             raise ValueError(f"{rows.shape[0]} vertex rows where the header declares {vertex.count}")
         # At the declared type first, as trimesh reads it (a 'float' property is float32).
@@ -58,10 +59,3 @@ def read_ply_vertices(path: str | Path, layout: PlyLayout) -> np.ndarray | None:
     records = np.fromfile(path, dtype=dtype, count=vertex.count, offset=offset)
     return np.stack([records[axis].astype(np.float64) for axis in "xyz"], axis=1)
 
-
-def _ascii_skip(path: str | Path, layout: PlyLayout, index: int) -> dict[str, object]:
-    """``np.loadtxt`` arguments that start at the vertex rows: past the header's lines and one
-    line per record of each element before the vertices."""
-    with open(path, "rb") as handle:
-        header_lines = handle.read(layout.header_bytes).count(b"\n")
-    return {"skiprows": header_lines + sum(element.count for element in layout.elements[:index])}
