@@ -13,7 +13,13 @@
 4. :func:`depth_components`: connected components of those pixels on the image grid
    (4-neighbours whose depths differ by less than :data:`DEPTH_JUMP` of their depth, so an
    object in front of another is cut from it along the jump) — scipy's sparse
-   ``connected_components`` over the pixel graph.
+   ``connected_components`` over the pixel graph — with the concave creases
+   (:func:`dsq.scene.creases.crease_pixels`) linking nothing, so that objects lying against
+   each other at one depth are parted along the line where they touch. Each crease pixel then
+   joins the component nearest to it over the graph, and a sliver of fewer than
+   :data:`MIN_OBJECT_POINTS` pixels left between creases joins the neighbour it is most linked
+   to. An object's own concave junctions are creases too: a mug's handle or a dumbbell's bar
+   can come out as objects of their own (docs/scene.md, "Objects").
 5. Components of at least :data:`MIN_OBJECT_POINTS` points and at most
    :data:`MAX_OBJECT_SIZE` across are the objects, largest first.
 
@@ -29,6 +35,7 @@ import numpy as np
 from dsq.errors import DsqError
 from dsq.estimate.table import TablePlane, refine_plane
 from dsq.render.camera import Intrinsics
+from dsq.scene.creases import crease_pixels
 
 __all__ = [
     "DEPTH_JUMP",
@@ -163,16 +170,10 @@ def above_table(heights: np.ndarray, sigma: float) -> np.ndarray:
     return np.asarray(heights) > max(MIN_HEIGHT, NOISE_SIGMAS * float(sigma))
 
 
-def depth_components(depth: np.ndarray, mask: np.ndarray, jump: float = DEPTH_JUMP) -> np.ndarray:
-    """(H, W) int64 component of every pixel of ``mask`` (H, W) bool, −1 outside it: pixels
-    are linked to their 4-neighbours in the mask whose depth (``depth`` (H, W), m) differs by
-    less than ``jump`` times the nearer one's. Components are numbered in row-major order of
-    their first pixel."""
-    from scipy.sparse import coo_matrix
-    from scipy.sparse.csgraph import connected_components
-
-    mask = np.asarray(mask, dtype=bool)
-    depth = np.asarray(depth, dtype=np.float64)
+def _pixel_graph(depth: np.ndarray, mask: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """The mask's pixel graph: ``index`` (H, W) int64 of every pixel of ``mask`` (H, W) in
+    row-major order (−1 outside), and the edges ``sources``, ``targets`` (e,) int64 between
+    4-neighbours of the mask whose depths differ by less than ``jump`` times the nearer one's."""
     index = np.full(mask.shape, -1, dtype=np.int64)
     index[mask] = np.arange(int(mask.sum()))
     sources, targets = [], []
@@ -182,11 +183,93 @@ def depth_components(depth: np.ndarray, mask: np.ndarray, jump: float = DEPTH_JU
         linked = mask[a] & mask[b] & (np.abs(za - zb) < jump * np.minimum(za, zb))
         sources.append(index[a][linked])
         targets.append(index[b][linked])
-    n = int(mask.sum())
-    rows, cols = np.concatenate(sources), np.concatenate(targets)
+    return index, np.concatenate(sources), np.concatenate(targets)
+
+
+def _components(n: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
+    """(n,) int64 connected component of each of ``n`` nodes over the edges ``rows``, ``cols``."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import connected_components
+
     graph = coo_matrix((np.ones(len(rows), dtype=np.int8), (rows, cols)), shape=(n, n))
-    _, component = connected_components(graph, directed=False)
-    # connected_components numbers by the lowest node, i.e. in row-major order of first pixels.
+    return connected_components(graph, directed=False)[1].astype(np.int64)
+
+
+def _nearest_labels(n: int, rows: np.ndarray, cols: np.ndarray, labelled: np.ndarray,
+                    labels: np.ndarray) -> np.ndarray:
+    """(n,) int64: ``labels`` (n,) with every node outside ``labelled`` (n,) bool given the
+    label of the nearest labelled node in edges over the graph ``rows``, ``cols``; a node that
+    reaches none keeps its own label."""
+    from scipy.sparse import coo_matrix
+    from scipy.sparse.csgraph import dijkstra
+
+    seeds = np.flatnonzero(labelled)
+    if len(seeds) == 0 or labelled.all():
+        return labels
+    graph = coo_matrix((np.ones(len(rows)), (rows, cols)), shape=(n, n)).tocsr()
+    _, _, sources = dijkstra(graph, directed=False, indices=seeds, min_only=True, return_predecessors=True)
+    out = labels.copy()
+    reached = ~labelled & (sources >= 0)
+    out[reached] = labels[sources[reached]]
+    return out
+
+
+def _absorb_small(labels: np.ndarray, rows: np.ndarray, cols: np.ndarray, min_points: int) -> np.ndarray:
+    """(n,) int64: ``labels`` (n,) with every component of fewer than ``min_points`` nodes that
+    has edges (``rows``, ``cols``) into other components merged into the one it shares the
+    most edges with (ties: the lowest label), repeated until none is left to merge."""
+    labels = labels.copy()
+    for _ in range(8):  # a sliver between slivers takes a pass per neighbour
+        la, lb = labels[rows], labels[cols]
+        cross = la != lb
+        if not cross.any():
+            break
+        sizes = np.bincount(labels, minlength=int(labels.max()) + 1)
+        pairs = np.concatenate([np.stack([la[cross], lb[cross]], 1), np.stack([lb[cross], la[cross]], 1)])
+        pairs = pairs[sizes[pairs[:, 0]] < min_points]
+        if len(pairs) == 0:
+            break
+        keys, counts = np.unique(pairs, axis=0, return_counts=True)
+        # Per small component the neighbour with the most edges, the lowest label on ties.
+        order = np.lexsort((keys[:, 1], -counts, keys[:, 0]))
+        keys = keys[order]
+        first = np.r_[True, keys[1:, 0] != keys[:-1, 0]]
+        target = np.arange(len(sizes))
+        target[keys[first, 0]] = keys[first, 1]
+        # Two small components pointing at each other: the lower label keeps its own.
+        own = np.arange(len(sizes))
+        keep = (target[target] == own) & (target > own)
+        target[keep] = own[keep]
+        labels = target[labels]
+    return labels
+
+
+def depth_components(depth: np.ndarray, mask: np.ndarray, jump: float = DEPTH_JUMP,
+                     barrier: np.ndarray | None = None, min_points: int = 0) -> np.ndarray:
+    """(H, W) int64 component of every pixel of ``mask`` (H, W) bool, −1 outside it: pixels
+    are linked to their 4-neighbours in the mask whose depth (``depth`` (H, W), m) differs by
+    less than ``jump`` times the nearer one's. ``barrier`` (H, W) bool (creases,
+    :func:`dsq.scene.creases.crease_pixels`): pixels that link no components; each joins
+    the component of the nearest pixel off the barrier (in linked steps). With ``min_points``,
+    a component of fewer pixels that is linked to others (a sliver left between creases) joins
+    the one it has the most links with. Components are numbered in row-major order of their
+    first pixel."""
+    mask = np.asarray(mask, dtype=bool)
+    depth = np.asarray(depth, dtype=np.float64)
+    index, rows, cols = _pixel_graph(depth, mask, jump)
+    n = int(mask.sum())
+    if barrier is None:
+        component = _components(n, rows, cols)
+    else:
+        free = ~np.asarray(barrier, dtype=bool)[mask]
+        inner = free[rows] & free[cols]
+        component = _components(n, rows[inner], cols[inner])
+        component = _nearest_labels(n, rows, cols, free, component)
+    if min_points > 0:
+        component = _absorb_small(component, rows, cols, min_points)
+    # Number the components in row-major order of their first pixel (the nodes are row-major).
+    _, first, component = np.unique(component, return_index=True, return_inverse=True)
+    component = np.argsort(np.argsort(first))[component]
     labels = np.full(mask.shape, -1, dtype=np.int64)
     labels[mask] = component
     return labels
@@ -219,16 +302,18 @@ class FrameSegmentation:
         return out
 
 
-def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0) -> FrameSegmentation:
+def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0, creases: bool = True) -> FrameSegmentation:
     """Table and objects of ``depth`` (H, W) metres (0: no return) seen with ``intrinsics``
-    (module docstring); :class:`SceneError` when there is no table or nothing on it."""
+    (module docstring); ``creases`` False: cut at depth jumps only (step 4). :class:`SceneError`
+    when there is no table or nothing on it."""
     depth = np.asarray(depth, dtype=np.float64)
     points, pixels = backproject(depth, intrinsics)
     table = fit_table(points, seed)
     above = above_table(table.plane.height(points), table.sigma)
     mask = np.zeros(depth.shape, dtype=bool)
     mask[pixels[above, 1], pixels[above, 0]] = True
-    labels = depth_components(depth, mask)
+    barrier = crease_pixels(depth, mask, intrinsics) if creases else None
+    labels = depth_components(depth, mask, barrier=barrier, min_points=MIN_OBJECT_POINTS)
     components = np.where(above, labels[pixels[:, 1], pixels[:, 0]], -1)
     counts = np.bincount(components[above], minlength=int(labels.max(initial=-1)) + 1)
     order = np.argsort(-counts, kind="stable")
