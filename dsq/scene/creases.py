@@ -5,7 +5,8 @@ what parts them in the image is the crease along which they touch, a line where 
 folds away from the camera. :func:`concavity` measures the fold at every pixel:
 
 - the frame is smoothed first, by a Gaussian of :data:`CREASE_SMOOTHING` pixels normalised over
-  the mask (normalised convolution, so pixels outside the mask do not pull the depth to 0);
+  each surface (normalised convolution, so pixels off it, the table's or another object's
+  across a depth jump, do not pull its depth);
 - for a pixel p and each of four image directions d (along rows, columns and both diagonals),
   the camera-frame points P(p − s·d), P(p), P(p + s·d) at a step of s = :data:`CREASE_STEP`
   pixels give the deviation of P(p) from the line of the outer two, its component along p's
@@ -14,9 +15,9 @@ folds away from the camera. :func:`concavity` measures the fold at every pixel:
   camera and the three pixels), so a plane measures 0; a convex edge (a box's rim) measures
   below 0 across it; a crease whose two sides turn by an angle φ measures about tan(φ/2)
   across it (times the cosine between the fold's bisector and the ray);
-- a pixel's concavity is the largest over the directions whose three pixels are in the mask
-  and on one surface (no depth jump between them, :data:`dsq.scene.segmentation.DEPTH_JUMP`
-  per pixel of step).
+- a pixel's concavity is the largest over the directions whose three pixels lie on one
+  surface: one depth-connected component (no depth jump between them,
+  :data:`dsq.scene.segmentation.DEPTH_JUMP`), each smoothed on its own.
 
 :func:`crease_pixels` marks the pixels above :data:`CREASE_CONCAVITY`, widened by one pixel so
 that no 4-connected path leaks through a crease one pixel thin.
@@ -44,8 +45,8 @@ CREASE_STEP = 3
 #: objects touch, the rim where a mug's handle meets its body. A sphere of 3 cm radius seen at
 #: 0.9 m folds over the test's 5.4 mm half chord by about 10° (0.09), and is no crease. Chosen on
 #: the first frames of 20 packed and 20 pile scenes of the clear-table benchmark's seeds 7 and 8
-#: (not the stage's seed): 0.2, 0.25, 0.3, 0.35, 0.4 parted 85, 85, 84, 83, 82 of the piles'
-#: 94 objects (depth jumps alone: 52) into masks of IoU ≥ .5, with 131, 122, 114, 112, 109
+#: (not the stage's seed): 0.2, 0.25, 0.3, 0.35, 0.4 parted 85, 86, 85, 84, 83 of the piles'
+#: 94 objects (depth jumps alone: 52) into masks of IoU ≥ .5, with 124, 118, 107, 106, 102
 #: masks in all; the packed scenes' 95 of 99 at every one (depth jumps alone: 98).
 CREASE_CONCAVITY = 0.3
 #: Standard deviation (pixels) of the Gaussian that smooths the depth first (docstring).
@@ -54,48 +55,64 @@ CREASE_SMOOTHING = 1.5
 _DIRECTIONS = ((1, 0), (0, 1), (1, 1), (1, -1))
 
 
-def _smoothed(depth: np.ndarray, mask: np.ndarray, sigma: float) -> np.ndarray:
-    """``depth`` (H, W) smoothed by a Gaussian of ``sigma`` pixels normalised over ``mask``
-    (H, W) bool; 0 outside the mask."""
-    from scipy.ndimage import gaussian_filter
+def _as_surfaces(surfaces: np.ndarray) -> np.ndarray:
+    """(H, W) int64 surface labels (−1: none) of ``surfaces``: labels as they are, or a bool
+    mask as one surface."""
+    surfaces = np.asarray(surfaces)
+    if surfaces.dtype == bool:
+        return np.where(surfaces, 0, -1).astype(np.int64)
+    return surfaces.astype(np.int64, copy=False)
 
+
+def _smoothed(depth: np.ndarray, surfaces: np.ndarray, sigma: float) -> np.ndarray:
+    """``depth`` (H, W) smoothed by a Gaussian of ``sigma`` pixels normalised over each of the
+    ``surfaces`` (H, W) int64 (−1: none) on its own, so no surface is blended with another
+    across the depth jump between them; 0 off every surface."""
+    from scipy.ndimage import find_objects, gaussian_filter
+
+    out = np.zeros(depth.shape, dtype=np.float64)
     if sigma <= 0.0:
-        return np.where(mask, depth, 0.0)
-    # Zeros beyond the image, as outside the mask: a reflected border would fold the surface.
-    weight = gaussian_filter(mask.astype(np.float64), sigma, mode="constant")
-    total = gaussian_filter(np.where(mask, depth, 0.0), sigma, mode="constant")
-    return np.where(mask, total / np.maximum(weight, 1e-12), 0.0)
+        return np.where(surfaces >= 0, depth, 0.0)
+    reach = int(np.ceil(4.0 * sigma))
+    for label, box in enumerate(find_objects(surfaces + 1)):  # one crop per surface
+        if box is None:
+            continue
+        rows = slice(max(0, box[0].start - reach), min(depth.shape[0], box[0].stop + reach))
+        cols = slice(max(0, box[1].start - reach), min(depth.shape[1], box[1].stop + reach))
+        own = surfaces[rows, cols] == label
+        # Zeros beyond the image, as off the surface: a reflected border would fold it.
+        weight = gaussian_filter(own.astype(np.float64), sigma, mode="constant")
+        total = gaussian_filter(np.where(own, depth[rows, cols], 0.0), sigma, mode="constant")
+        out[rows, cols] = np.where(own, total / np.maximum(weight, 1e-12), out[rows, cols])
+    return out
 
 
-def concavity(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics, step: int = CREASE_STEP,
-              smoothing: float = CREASE_SMOOTHING, jump: float | None = None) -> np.ndarray:
-    """(H, W) float64 concavity of every pixel of ``mask`` (H, W) bool in ``depth`` (H, W) m
-    seen with ``intrinsics`` (module docstring): > 0 in a valley, ≤ 0 where the surface is
-    convex (< 0 where it is convex in every direction, a sphere), 0 on a plane and outside the
-    mask or where no direction's three pixels lie on one surface. ``jump``:
-    the largest depth step between neighbouring pixels of one surface, as a fraction of the
-    depth (default :data:`dsq.scene.segmentation.DEPTH_JUMP`)."""
-    if jump is None:
-        from dsq.scene.segmentation import DEPTH_JUMP
-
-        jump = DEPTH_JUMP
-    mask = np.asarray(mask, dtype=bool)
-    out = np.zeros(mask.shape, dtype=np.float64)
-    if not mask.any():
+def concavity(depth: np.ndarray, surfaces: np.ndarray, intrinsics: Intrinsics, step: int = CREASE_STEP,
+              smoothing: float = CREASE_SMOOTHING) -> np.ndarray:
+    """(H, W) float64 concavity of every pixel of ``surfaces`` in ``depth`` (H, W) m seen with
+    ``intrinsics`` (module docstring): > 0 in a valley, ≤ 0 where the surface is convex (< 0
+    where it is convex in every direction, a sphere), 0 on a plane, off the surfaces and where
+    no direction's three pixels lie on one surface. ``surfaces`` (H, W): int64 labels, −1
+    for none (the depth-connected components of
+    :func:`dsq.scene.segmentation.depth_components`: no test spans a depth jump, and the
+    smoothing keeps to each), or a bool mask, one surface."""
+    labels = _as_surfaces(surfaces)
+    out = np.zeros(labels.shape, dtype=np.float64)
+    if not (labels >= 0).any():
         return out
     s = int(step)
-    # Only the mask's bounding box, widened by the step and the smoothing's reach, is computed.
-    rows, cols = np.flatnonzero(mask.any(axis=1)), np.flatnonzero(mask.any(axis=0))
-    pad = s + int(np.ceil(4 * smoothing)) + 1
-    y0, y1 = max(0, rows[0] - pad), min(mask.shape[0], rows[-1] + pad + 1)
-    x0, x1 = max(0, cols[0] - pad), min(mask.shape[1], cols[-1] + pad + 1)
-    m = mask[y0:y1, x0:x1]
-    z = _smoothed(np.asarray(depth, dtype=np.float64)[y0:y1, x0:x1], m, smoothing)
+    # Only the surfaces' bounding box, widened by the step, is computed.
+    on = labels >= 0
+    rows, cols = np.flatnonzero(on.any(axis=1)), np.flatnonzero(on.any(axis=0))
+    y0, y1 = max(0, rows[0] - s), min(on.shape[0], rows[-1] + s + 1)
+    x0, x1 = max(0, cols[0] - s), min(on.shape[1], cols[-1] + s + 1)
+    lab = labels[y0:y1, x0:x1]
+    z = _smoothed(np.asarray(depth, dtype=np.float64), labels, smoothing)[y0:y1, x0:x1]
     v, u = np.mgrid[y0:y1, x0:x1]
     points = np.stack([(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], axis=-1)
     rays = points / np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-12)
-    h, w = m.shape
-    best = np.full(m.shape, -np.inf)
+    h, w = lab.shape
+    best = np.full(lab.shape, -np.inf)
     for du, dv in _DIRECTIONS:
         du, dv = du * s, dv * s
         # The centre pixels whose two neighbours p ± (du, dv) lie inside the crop.
@@ -104,10 +121,7 @@ def concavity(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics, step:
         py, px = slice(abs(dv) + dv, h - abs(dv) + dv), slice(abs(du) + du, w - abs(du) + du)
         my, mx = slice(abs(dv) - dv, h - abs(dv) - dv), slice(abs(du) - du, w - abs(du) - du)
         centre, plus, minus = points[cy, cx], points[py, px], points[my, mx]
-        zc = z[cy, cx]
-        valid = m[cy, cx] & m[py, px] & m[my, mx]
-        valid &= np.abs(z[py, px] - zc) < jump * s * zc
-        valid &= np.abs(z[my, mx] - zc) < jump * s * zc
+        valid = (lab[cy, cx] >= 0) & (lab[py, px] == lab[cy, cx]) & (lab[my, mx] == lab[cy, cx])
         chord = plus - minus
         half = 0.5 * np.linalg.norm(chord, axis=-1)
         along = chord / np.maximum(2.0 * half, 1e-12)[..., None]
@@ -118,16 +132,23 @@ def concavity(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics, step:
         measure = np.where(valid, deviation / np.maximum(half, 1e-12), -np.inf)
         np.maximum(best[cy, cx], measure, out=best[cy, cx])
     crop = np.where(np.isfinite(best), best, 0.0)
-    out[y0:y1, x0:x1] = np.where(m, crop, 0.0)
+    out[y0:y1, x0:x1] = np.where(lab >= 0, crop, 0.0)
     return out
 
 
-def crease_pixels(depth: np.ndarray, mask: np.ndarray, intrinsics: Intrinsics,
+def crease_pixels(depth: np.ndarray, surfaces: np.ndarray, intrinsics: Intrinsics,
                   threshold: float = CREASE_CONCAVITY) -> np.ndarray:
-    """(H, W) bool: the pixels of ``mask`` (H, W) whose :func:`concavity` in ``depth`` (H, W) m
-    exceeds ``threshold``, widened by one pixel (4-neighbours) within the mask."""
+    """(H, W) bool: the pixels of ``surfaces`` (H, W) (labels or a mask, :func:`concavity`)
+    whose :func:`concavity` in ``depth`` (H, W) m exceeds ``threshold``, widened by one pixel
+    (4-neighbours) within their surface."""
     from scipy.ndimage import binary_dilation
 
-    mask = np.asarray(mask, dtype=bool)
-    crease = concavity(depth, mask, intrinsics) > threshold
-    return binary_dilation(crease) & mask
+    labels = _as_surfaces(surfaces)
+    crease = concavity(depth, labels, intrinsics) > threshold
+    grown = binary_dilation(crease) & (labels >= 0)
+    # A pixel widened into is a crease only when a crease pixel of its own surface is beside it.
+    padded = np.pad(np.where(crease, labels, -2), 1, constant_values=-2)
+    beside = np.zeros(labels.shape, dtype=bool)
+    for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
+        beside |= padded[dy:dy + labels.shape[0], dx:dx + labels.shape[1]] == labels
+    return crease | (grown & beside)

@@ -312,8 +312,10 @@ def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0, crea
     above = above_table(table.plane.height(points), table.sigma)
     mask = np.zeros(depth.shape, dtype=bool)
     mask[pixels[above, 1], pixels[above, 0]] = True
-    barrier = crease_pixels(depth, mask, intrinsics) if creases else None
-    labels = depth_components(depth, mask, barrier=barrier, min_points=MIN_OBJECT_POINTS)
+    labels = depth_components(depth, mask)
+    if creases:
+        barrier = crease_pixels(depth, labels, intrinsics)
+        labels = depth_components(depth, mask, barrier=barrier, min_points=MIN_OBJECT_POINTS)
     components = np.where(above, labels[pixels[:, 1], pixels[:, 0]], -1)
     counts = np.bincount(components[above], minlength=int(labels.max(initial=-1)) + 1)
     order = np.argsort(-counts, kind="stable")
