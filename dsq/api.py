@@ -220,16 +220,17 @@ class Dsq:
         return self._completer.complete(checked.points, checked.viewpoint, checked.table, self.seed)
 
     def scene(self, depth: np.ndarray, intrinsics: Intrinsics, camera_pose: np.ndarray | None = None,
-              max_grasps: int = 20) -> SceneResult:
+              max_grasps: int = 20, creases: bool = True) -> SceneResult:
         """Every object on the table in one depth frame, with its DSQs and grasps ranked together
         (:func:`dsq.scene.pipeline.run_scene`): ``depth`` (H, W) metres, camera-frame z (0, NaN or
         inf: no return), ``intrinsics`` a :class:`dsq.render.camera.Intrinsics` of W × H pixels,
         ``camera_pose`` (4, 4) camera-to-robot (results in the robot's frame; None: the camera's),
-        at most ``max_grasps`` grasps per object."""
+        at most ``max_grasps`` grasps per object; ``creases`` False parts the objects at depth
+        jumps only (a lone object's handle stays on it; objects that touch merge)."""
         from dsq.scene.pipeline import run_scene
 
         return run_scene(depth, intrinsics, self.recogniser, camera_pose=camera_pose,
-                         max_grasps=_count(max_grasps, "max_grasps"), seed=self.seed)
+                         max_grasps=_count(max_grasps, "max_grasps"), seed=self.seed, creases=bool(creases))
 
 
 def load(models: str | Path | None = None, device: str = "auto", seed: int = 0) -> Dsq:

@@ -527,6 +527,9 @@ def _add_scene_parser(sub: Any) -> None:
     scene.add_argument("--png", type=Path, help="write the depth frame with the objects, estimates and best grasps")
     scene.add_argument("--mesh", type=Path, help=f"write the union of all objects' DSQs ({', '.join(MESH_SUFFIXES)})")
     scene.add_argument("--max-grasps", type=int, default=20, help="grasps kept per object (default 20)")
+    scene.add_argument("--no-creases", dest="creases", action="store_false",
+                       help="part objects at depth jumps only, not at concave creases (a lone object's handle stays "
+                            "on it; objects that touch merge)")
     scene.add_argument("--models", type=Path, default=None,
                        help="folder with seg.pt and fit.pt (default: data/models if trained there, else the "
                             "weights shipped in the package)")
@@ -560,7 +563,7 @@ def _scene(args: argparse.Namespace) -> int:
 
     began = time.perf_counter()
     try:
-        segmentation = segment_depth(depth, intrinsics)
+        segmentation = segment_depth(depth, intrinsics, creases=args.creases)
     except SceneError as exc:
         raise SceneError(f"{args.depth}: {exc}") from None
     timings = {"segment": time.perf_counter() - began}

@@ -197,7 +197,8 @@ def complete_scene(segmentation: FrameSegmentation, intrinsics: Intrinsics, reco
 
 
 def run_scene(depth: np.ndarray, intrinsics: Intrinsics, recogniser: Recogniser, camera_pose: np.ndarray | None = None,
-              max_grasps: int = DEFAULT_MAX_GRASPS, seed: int = 0, ranking: str | None = None) -> SceneResult:
+              max_grasps: int = DEFAULT_MAX_GRASPS, seed: int = 0, ranking: str | None = None,
+              creases: bool = True) -> SceneResult:
     """Table, objects, DSQs and ranked grasps of one depth frame.
 
     ``depth`` (H, W) float metres, camera-frame z (0, NaN or inf: no return), with the
@@ -206,12 +207,13 @@ def run_scene(depth: np.ndarray, intrinsics: Intrinsics, recogniser: Recogniser,
     (OpenCV camera axes) or None: the results are in the robot's frame, else the camera's;
     at most ``max_grasps`` grasps per object, scored by the planner's ``ranking``
     (:data:`dsq.grasp.planner.RANKINGS`; None: the library's default); ``seed`` seeds the
-    table's RANSAC and the planner (the recogniser draws from its own seed). A :class:`dsq.errors.DsqError` (one
-    line) for a frame that does not match the intrinsics, has no return, no table or nothing
+    table's RANSAC and the planner (the recogniser draws from its own seed); ``creases`` False
+    parts objects at depth jumps only (:func:`dsq.scene.segmentation.segment_depth`). A
+    :class:`dsq.errors.DsqError` (one line) for a frame that does not match the intrinsics, has no return, no table or nothing
     on the table.
     """
     began = time.perf_counter()
     depth, pose = check_frame(depth, intrinsics, camera_pose)
-    segmentation = segment_depth(depth, intrinsics, seed)
+    segmentation = segment_depth(depth, intrinsics, seed, creases)
     return complete_scene(segmentation, intrinsics, recogniser, pose, max_grasps, seed,
                           {"segment": time.perf_counter() - began}, ranking)
