@@ -383,6 +383,7 @@ stages:
       - dsq/render/store.py
       - dsq/scene/__init__.py
       - dsq/scene/calibration.py
+      - dsq/scene/creases.py
       - dsq/scene/frame_io.py
       - dsq/scene/obstacles.py
       - dsq/scene/pipeline.py
