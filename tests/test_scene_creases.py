@@ -151,20 +151,21 @@ def test_the_creases_part_objects_that_touch_and_depth_jumps_alone_do_not(pile) 
     assert np.all(mask_ious(masks, pile.labels, 2) >= 0.8), mask_ious(masks, pile.labels, 2)
 
 
-def test_the_api_and_the_command_line_can_part_at_depth_jumps_only(pile, tmp_path) -> None:
+def test_the_api_and_the_command_line_can_part_at_depth_jumps_only(pile, tmp_path, capsys) -> None:
     import json
-    import sys
 
+    from dsq import cli
     from dsq.api import load
-    from tests.conftest import ROOT, run_in
+    from tests.conftest import ROOT
     from tests.test_scene import _write_inputs
 
-    model = load(ROOT / "dsq" / "weights", device="cpu")
+    weights = ROOT / "dsq" / "weights"
+    model = load(weights, device="cpu")
     assert len(model.scene(pile.depth, pile.intrinsics, max_grasps=2).objects) == 2
     assert len(model.scene(pile.depth, pile.intrinsics, max_grasps=2, creases=False).objects) == 1
     out = tmp_path / "scene.json"
-    run = run_in([sys.executable, "-m", "dsq", "scene", *_write_inputs(tmp_path, pile.depth, pile.intrinsics),
-                  "--no-creases", "--out", str(out), "--models", str(ROOT / "dsq" / "weights"), "--device", "cpu",
-                  "--max-grasps", "2"], ROOT, timeout=300)
-    assert run.returncode == 0, run.stderr[-2000:]
+    args = [*_write_inputs(tmp_path, pile.depth, pile.intrinsics), "--out", str(out), "--models", str(weights),
+            "--device", "cpu", "--max-grasps", "2"]
+    assert cli.main(["scene", *args, "--no-creases"]) == 0
     assert len(json.loads(out.read_text())["objects"]) == 1
+    capsys.readouterr()
