@@ -9,6 +9,7 @@ import json
 import math
 from pathlib import Path
 
+import numpy as np
 import pyarrow.parquet as pq
 import pytest
 
@@ -171,3 +172,15 @@ def _leaves(node):
             yield from _leaves(v)
     else:
         yield node
+
+
+def test_the_collision_geometry_cache_keeps_the_instances_of_two_seeds_apart() -> None:
+    from dsq.clutter.runner import clutter_object, pool_object
+
+    first, other = pool_object("thesis", "mug", 0, 0), pool_object("thesis", "mug", 0, 1)
+    assert first.source == other.source  # one name for both seeds' instance
+    a, b = clutter_object(first), clutter_object(other)
+    assert a is not b and a.vertices.shape == first.mesh.vertices.shape
+    extents = [np.ptp(o.vertices, axis=0) for o in (a, b)]
+    assert np.abs(extents[0] - extents[1]).max() > 1e-3  # two sizes
+    assert clutter_object(pool_object("thesis", "mug", 0, 0)) is a  # and each is built once

@@ -209,11 +209,16 @@ def _recogniser() -> Any:
 
 def clutter_object(obj: Any) -> Any:
     """The :class:`dsq.clutter.scene.ClutterObject` of a trial object (its collision geometry
-    built once per process)."""
+    built once per process, per shape: the instances of one Table 4.3 object differ from seed
+    to seed under one name)."""
+    import hashlib
+
     from dsq.clutter.scene import ClutterObject
     from dsq.sim.collision import geometry_from_mesh, geometry_from_parts
 
-    cache, key = _STATE["geometry"], (obj.set, obj.source)
+    vertices = np.ascontiguousarray(obj.mesh.vertices, dtype=np.float64)
+    key = (obj.set, obj.source, float(obj.mass), hashlib.blake2b(vertices.tobytes(), digest_size=16).hexdigest())
+    cache = _STATE["geometry"]
     if key not in cache:
         geometry = geometry_from_parts(obj.parts) if obj.parts else geometry_from_mesh(obj.mesh, obj.pieces)
         cache[key] = ClutterObject(obj.name, obj.set, obj.source, geometry, np.asarray(obj.mesh.vertices, dtype=np.float64),

@@ -35,7 +35,7 @@ import numpy as np
 from dsq.errors import DsqError
 from dsq.estimate.table import TablePlane, refine_plane
 from dsq.render.camera import Intrinsics
-from dsq.scene.creases import crease_pixels
+from dsq.scene.creases import CREASE_CONCAVITY, crease_pixels
 
 __all__ = [
     "DEPTH_JUMP",
@@ -302,10 +302,12 @@ class FrameSegmentation:
         return out
 
 
-def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0, creases: bool = True) -> FrameSegmentation:
+def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0, creases: bool = True,
+                  crease_threshold: float = CREASE_CONCAVITY) -> FrameSegmentation:
     """Table and objects of ``depth`` (H, W) metres (0: no return) seen with ``intrinsics``
-    (module docstring); ``creases`` False: cut at depth jumps only (step 4). :class:`SceneError`
-    when there is no table or nothing on it."""
+    (module docstring); ``creases`` False: cut at depth jumps only (step 4), else also at the
+    pixels whose concavity exceeds ``crease_threshold``. :class:`SceneError` when there is no
+    table or nothing on it."""
     depth = np.asarray(depth, dtype=np.float64)
     points, pixels = backproject(depth, intrinsics)
     table = fit_table(points, seed)
@@ -314,7 +316,7 @@ def segment_depth(depth: np.ndarray, intrinsics: Intrinsics, seed: int = 0, crea
     mask[pixels[above, 1], pixels[above, 0]] = True
     labels = depth_components(depth, mask)
     if creases:
-        barrier = crease_pixels(depth, labels, intrinsics)
+        barrier = crease_pixels(depth, labels, intrinsics, crease_threshold)
         labels = depth_components(depth, mask, barrier=barrier, min_points=MIN_OBJECT_POINTS)
     components = np.where(above, labels[pixels[:, 1], pixels[:, 0]], -1)
     counts = np.bincount(components[above], minlength=int(labels.max(initial=-1)) + 1)
