@@ -44,10 +44,11 @@ CREASE_STEP = 3
 #: A crease is a fold of at least about 2·atan(0.3) ≈ 33° (docstring): the line along which two
 #: objects touch, the rim where a mug's handle meets its body. A sphere of 3 cm radius seen at
 #: 0.9 m folds over the test's 5.4 mm half chord by about 10° (0.09), and is no crease. Chosen on
-#: the first frames of 20 packed and 20 pile scenes of the clear-table benchmark's seeds 7 and 8
-#: (not the stage's seed): 0.2, 0.25, 0.3, 0.35, 0.4 parted 85, 86, 85, 84, 83 of the piles'
-#: 94 objects (depth jumps alone: 52) into masks of IoU ≥ .5, with 124, 118, 107, 106, 102
-#: masks in all; the packed scenes' 95 of 99 at every one (depth jumps alone: 98).
+#: the first frames of 20 packed and 20 pile scenes of the clear-table benchmark's seeds 7 and 8,
+#: not the stage's (``python -m benchmarks.clutter_segmentation --thresholds …``, docs/scene.md):
+#: 0.2, 0.25, 0.3, 0.35, 0.4 parted 85, 86, 85, 84, 83 of the piles' 94 objects (depth jumps
+#: alone: 52) into masks of IoU ≥ .5, with 124, 118, 107, 106, 102 masks in all; the packed
+#: scenes' 95 of 99 at every one (depth jumps alone: 98).
 CREASE_CONCAVITY = 0.3
 #: Standard deviation (pixels) of the Gaussian that smooths the depth first (docstring).
 CREASE_SMOOTHING = 1.5
@@ -98,41 +99,41 @@ def concavity(depth: np.ndarray, surfaces: np.ndarray, intrinsics: Intrinsics, s
     smoothing keeps to each), or a bool mask, one surface."""
     labels = _as_surfaces(surfaces)
     out = np.zeros(labels.shape, dtype=np.float64)
-    if not (labels >= 0).any():
+    ys, xs = np.nonzero(labels >= 0)
+    if len(ys) == 0:
         return out
     s = int(step)
-    # Only the surfaces' bounding box, widened by the step, is computed.
-    on = labels >= 0
-    rows, cols = np.flatnonzero(on.any(axis=1)), np.flatnonzero(on.any(axis=0))
-    y0, y1 = max(0, rows[0] - s), min(on.shape[0], rows[-1] + s + 1)
-    x0, x1 = max(0, cols[0] - s), min(on.shape[1], cols[-1] + s + 1)
-    lab = labels[y0:y1, x0:x1]
-    z = _smoothed(np.asarray(depth, dtype=np.float64), labels, smoothing)[y0:y1, x0:x1]
-    v, u = np.mgrid[y0:y1, x0:x1]
-    points = np.stack([(u - intrinsics.cx) / intrinsics.fx * z, (v - intrinsics.cy) / intrinsics.fy * z, z], axis=-1)
-    rays = points / np.maximum(np.linalg.norm(points, axis=-1, keepdims=True), 1e-12)
-    h, w = lab.shape
-    best = np.full(lab.shape, -np.inf)
+    z = _smoothed(np.asarray(depth, dtype=np.float64), labels, smoothing)
+    height, width = labels.shape
+
+    def point(y: np.ndarray, x: np.ndarray) -> np.ndarray:
+        """(n, 3) camera-frame points of the smoothed depth at pixels (y, x)."""
+        depth_at = z[y, x]
+        return np.stack([(x - intrinsics.cx) / intrinsics.fx * depth_at,
+                         (y - intrinsics.cy) / intrinsics.fy * depth_at, depth_at], axis=1)
+
+    centre = point(ys, xs)
+    rays = centre / np.maximum(np.linalg.norm(centre, axis=1, keepdims=True), 1e-12)
+    own = labels[ys, xs]
+    best = np.full(len(ys), -np.inf)
     for du, dv in _DIRECTIONS:
         du, dv = du * s, dv * s
-        # The centre pixels whose two neighbours p ± (du, dv) lie inside the crop.
-        cy = slice(abs(dv), h - abs(dv))
-        cx = slice(abs(du), w - abs(du))
-        py, px = slice(abs(dv) + dv, h - abs(dv) + dv), slice(abs(du) + du, w - abs(du) + du)
-        my, mx = slice(abs(dv) - dv, h - abs(dv) - dv), slice(abs(du) - du, w - abs(du) - du)
-        centre, plus, minus = points[cy, cx], points[py, px], points[my, mx]
-        valid = (lab[cy, cx] >= 0) & (lab[py, px] == lab[cy, cx]) & (lab[my, mx] == lab[cy, cx])
+        # Only the surfaces' pixels are measured, their neighbours p ± (du, dv) gathered.
+        yp, xp, ym, xm = ys + dv, xs + du, ys - dv, xs - du
+        inside = (yp >= 0) & (yp < height) & (xp >= 0) & (xp < width) & (ym >= 0) & (ym < height) & \
+            (xm >= 0) & (xm < width)
+        yp, xp, ym, xm = (np.clip(a, 0, n - 1) for a, n in ((yp, height), (xp, width), (ym, height), (xm, width)))
+        valid = inside & (labels[yp, xp] == own) & (labels[ym, xm] == own)
+        plus, minus = point(yp, xp), point(ym, xm)
         chord = plus - minus
-        half = 0.5 * np.linalg.norm(chord, axis=-1)
-        along = chord / np.maximum(2.0 * half, 1e-12)[..., None]
+        half = 0.5 * np.linalg.norm(chord, axis=1)
+        along = chord / np.maximum(2.0 * half, 1e-12)[:, None]
         offset = centre - 0.5 * (plus + minus)
         # The deviation off the chord's line (P(p) of a plane lies on it, though not midway).
-        offset -= np.sum(offset * along, axis=-1, keepdims=True) * along
-        deviation = np.sum(offset * rays[cy, cx], axis=-1)
-        measure = np.where(valid, deviation / np.maximum(half, 1e-12), -np.inf)
-        np.maximum(best[cy, cx], measure, out=best[cy, cx])
-    crop = np.where(np.isfinite(best), best, 0.0)
-    out[y0:y1, x0:x1] = np.where(lab >= 0, crop, 0.0)
+        offset -= np.sum(offset * along, axis=1, keepdims=True) * along
+        deviation = np.sum(offset * rays, axis=1)
+        np.maximum(best, np.where(valid, deviation / np.maximum(half, 1e-12), -np.inf), out=best)
+    out[ys, xs] = np.where(np.isfinite(best), best, 0.0)
     return out
 
 
