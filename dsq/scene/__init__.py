@@ -5,7 +5,10 @@
 - :mod:`~dsq.scene.calibration`: the camera's intrinsics (ROS CameraInfo, ROS
   camera_calibration, open3d) and its camera-to-robot pose;
 - :mod:`~dsq.scene.segmentation`: back-projection, the table plane (seeded RANSAC) and one
-  mask per object (connected components of the depth image above the table);
+  mask per object (connected components of the depth image above the table, cut at depth
+  jumps and at concave creases);
+- :mod:`~dsq.scene.creases`: the fold of the surface at every pixel, and the concave creases
+  along which objects that touch are parted;
 - :mod:`~dsq.scene.obstacles`: the DSQ planner's geometry with the rest of the scene as
   obstacles for the hand;
 - :mod:`~dsq.scene.pipeline`: :func:`run_scene` and its :class:`SceneResult`;
