@@ -170,10 +170,10 @@ def above_table(heights: np.ndarray, sigma: float) -> np.ndarray:
     return np.asarray(heights) > max(MIN_HEIGHT, NOISE_SIGMAS * float(sigma))
 
 
-def _pixel_graph(depth: np.ndarray, mask: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
-    """The mask's pixel graph: ``index`` (H, W) int64 of every pixel of ``mask`` (H, W) in
-    row-major order (−1 outside), and the edges ``sources``, ``targets`` (e,) int64 between
-    4-neighbours of the mask whose depths differ by less than ``jump`` times the nearer one's."""
+def _pixel_graph(depth: np.ndarray, mask: np.ndarray, jump: float) -> tuple[np.ndarray, np.ndarray]:
+    """The mask's pixel graph, its nodes the pixels of ``mask`` (H, W) in row-major order: the
+    edges ``sources``, ``targets`` (e,) int64 between 4-neighbours of the mask whose depths
+    differ by less than ``jump`` times the nearer one's."""
     index = np.full(mask.shape, -1, dtype=np.int64)
     index[mask] = np.arange(int(mask.sum()))
     sources, targets = [], []
@@ -183,7 +183,7 @@ def _pixel_graph(depth: np.ndarray, mask: np.ndarray, jump: float) -> tuple[np.n
         linked = mask[a] & mask[b] & (np.abs(za - zb) < jump * np.minimum(za, zb))
         sources.append(index[a][linked])
         targets.append(index[b][linked])
-    return index, np.concatenate(sources), np.concatenate(targets)
+    return np.concatenate(sources), np.concatenate(targets)
 
 
 def _components(n: int, rows: np.ndarray, cols: np.ndarray) -> np.ndarray:
@@ -256,7 +256,7 @@ def depth_components(depth: np.ndarray, mask: np.ndarray, jump: float = DEPTH_JU
     first pixel."""
     mask = np.asarray(mask, dtype=bool)
     depth = np.asarray(depth, dtype=np.float64)
-    index, rows, cols = _pixel_graph(depth, mask, jump)
+    rows, cols = _pixel_graph(depth, mask, jump)
     n = int(mask.sum())
     if barrier is None:
         component = _components(n, rows, cols)
