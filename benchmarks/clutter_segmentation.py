@@ -40,21 +40,16 @@ def first_frames(params: dict, seed: int, scenes: int, layouts: list[str]) -> li
     """The first frame of each scene: ``layout``, ``index``, ``depth`` (H, W) m, ``intrinsics``,
     ``owner`` (H, W) int64 (−1: no object), ``names`` per object, ``visible`` the objects with
     at least ``MIN_OBJECT_POINTS`` pixels."""
-    from dsq.clutter.layouts import lay_out
-    from dsq.clutter.runner import BenchmarkSettings, clutter_object, round_settings, scene_jobs
-    from dsq.clutter.scene import build_clutter_scene, render_depth
+    from dsq.clutter.runner import BenchmarkSettings, laid_out_scene, scene_jobs
+    from dsq.clutter.scene import render_depth
     from dsq.scene.segmentation import MIN_OBJECT_POINTS
     from dsq.seeding import rng_for
 
     params = {**params, "seed": seed, "clear_table": {**params["clear_table"], "scenes": scenes, "layouts": layouts}}
-    settings = BenchmarkSettings.from_params(params)
-    rounds = round_settings(settings)
     frames = []
-    for job in scene_jobs(settings):
-        objects = [clutter_object(o) for o in job.objects]
-        walls = rounds.layout.wall_box() if job.layout == "pile" else None
-        scene = build_clutter_scene(objects, rounds.trial.scene, walls)
-        lay_out(scene, job.layout, rng_for(job.seed, "clutter-layout"), rounds.layout)
+    for job in scene_jobs(BenchmarkSettings.from_params(params)):
+        scene, rounds = laid_out_scene(job)
+        objects = scene.objects
         area = rounds.layout.area_box(scene.config.table_top)
         # The same image and noise as the benchmark's round 0 (dsq.clutter.rounds).
         view = render_depth(scene, rounds.render, rng_for(job.seed, "clutter-view", 0), area)

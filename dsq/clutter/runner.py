@@ -237,12 +237,10 @@ def round_settings(settings: BenchmarkSettings) -> Any:
     return RoundSettings(trial, DEFAULT_SETTINGS, max_rounds=settings.max_rounds, max_failures=settings.max_failures)
 
 
-def run_scene_job(job: SceneJob) -> list[dict[str, Any]]:
-    """Lay out ``job``'s scene and clear it with each of its methods (module docstring); the
-    records (:meth:`dsq.clutter.rounds.SceneRecord.to_json`), in method order."""
+def laid_out_scene(job: SceneJob) -> tuple[Any, Any]:
+    """``job``'s scene with its objects laid out (packed, or piled and the box taken away), and
+    the loop's :class:`dsq.clutter.rounds.RoundSettings` (:func:`round_settings`)."""
     from dsq.clutter.layouts import lay_out
-    from dsq.clutter.planning import method_planner
-    from dsq.clutter.rounds import clear_table
     from dsq.clutter.scene import build_clutter_scene
 
     rounds = round_settings(job.settings)
@@ -250,6 +248,17 @@ def run_scene_job(job: SceneJob) -> list[dict[str, Any]]:
     walls = rounds.layout.wall_box() if job.layout == "pile" else None
     scene = build_clutter_scene(objects, rounds.trial.scene, walls)
     lay_out(scene, job.layout, rng_for(job.seed, "clutter-layout"), rounds.layout)
+    return scene, rounds
+
+
+def run_scene_job(job: SceneJob) -> list[dict[str, Any]]:
+    """Lay out ``job``'s scene and clear it with each of its methods (module docstring); the
+    records (:meth:`dsq.clutter.rounds.SceneRecord.to_json`), in method order."""
+    from dsq.clutter.planning import method_planner
+    from dsq.clutter.rounds import clear_table
+
+    scene, rounds = laid_out_scene(job)
+    objects = list(scene.objects)
     saved = scene.snapshot()
     out = []
     for method in job.methods:

@@ -142,14 +142,11 @@ def crease_pixels(depth: np.ndarray, surfaces: np.ndarray, intrinsics: Intrinsic
     """(H, W) bool: the pixels of ``surfaces`` (H, W) (labels or a mask, :func:`concavity`)
     whose :func:`concavity` in ``depth`` (H, W) m exceeds ``threshold``, widened by one pixel
     (4-neighbours) within their surface."""
-    from scipy.ndimage import binary_dilation
-
     labels = _as_surfaces(surfaces)
     crease = concavity(depth, labels, intrinsics) > threshold
-    grown = binary_dilation(crease) & (labels >= 0)
-    # A pixel widened into is a crease only when a crease pixel of its own surface is beside it.
+    # Widened into the 4-neighbours that lie on the crease pixel's own surface.
     padded = np.pad(np.where(crease, labels, -2), 1, constant_values=-2)
     beside = np.zeros(labels.shape, dtype=bool)
     for dy, dx in ((0, 1), (2, 1), (1, 0), (1, 2)):
         beside |= padded[dy:dy + labels.shape[0], dx:dx + labels.shape[1]] == labels
-    return crease | (grown & beside)
+    return crease | beside
