@@ -281,10 +281,12 @@ def _load(args: argparse.Namespace, check: Callable[..., CheckedCloud]) -> list[
 
 
 def _recogniser(args: argparse.Namespace):
-    """The loaded networks of ``args.models``."""
+    """The loaded networks of ``args.models``; the collector resumes once they are loaded."""
     from dsq.estimate.recognition import Recogniser
 
-    return Recogniser.load(args.models, args.device)
+    recogniser = Recogniser.load(args.models, args.device)
+    _resume_collector()
+    return recogniser
 
 
 def _finish(args: argparse.Namespace, outputs: OutputSet | _Outputs, text: str) -> int:
@@ -603,6 +605,31 @@ def main(argv: list[str] | None = None) -> int:
         print(f"error: {exc}", file=sys.stderr)
         return 2
     return 2
+
+
+#: True while ``python -m dsq`` runs with the cyclic garbage collector paused for its imports.
+_collector_paused = False
+
+
+def resume_collector_later() -> None:
+    """Note that the caller paused the cyclic garbage collector (:func:`gc.disable`) for the
+    imports, and that it resumes once the networks are loaded. ``python -m dsq`` pauses it before
+    its first import: torch's import and the models' make a few hundred thousand objects, all
+    kept until exit, and the collections they would trigger find no garbage (0.1–0.3 s of the
+    command's 2 s start-up on 2 cores)."""
+    global _collector_paused
+    _collector_paused = True
+
+
+def _resume_collector() -> None:
+    """End the pause :func:`resume_collector_later` noted, if there is one. What the imports made
+    is frozen first (:func:`gc.freeze`): it lives until exit, so later collections need not walk
+    it."""
+    global _collector_paused
+    if _collector_paused:
+        gc.freeze()
+        gc.enable()
+        _collector_paused = False
 
 
 def exit_with(status: int) -> NoReturn:

@@ -84,3 +84,49 @@ def test_a_recognise_run_loads_only_the_libraries_its_steps_use(tmp_path: Path, 
     loaded = _loaded_after(f"import dsq.cli\nassert dsq.cli.main(['recognise', *{args!r}]) == 0")
     assert loaded == RUN_NEEDS[suffix], f"python -m dsq recognise on a {suffix} cloud loaded {loaded}"
     assert json.loads((tmp_path / "shapes.json").read_text())["primitives"]
+
+
+def test_python_m_dsq_pauses_the_collector_for_its_imports_and_resumes_it_once_loaded(tmp_path: Path) -> None:
+    """``python -m dsq`` (its ``__main__``, run as the interpreter runs it) imports with the cyclic
+    collector paused; once the networks are loaded it runs again, the imports' objects frozen."""
+    points, viewpoint = _box_view(np.random.default_rng(0))
+    np.save(tmp_path / "box.npy", points)
+    argv = ["dsq", "recognise", str(tmp_path / "box.npy"), "--viewpoint=0,0,0", "--models",
+            str(ROOT / "dsq" / "weights"), "--out", str(tmp_path / "shapes.json")]
+    code = ("import gc, json, runpy, sys\n"
+            "import dsq.cli as cli\n"
+            "states, load = [], cli._recogniser\n"
+            "def spy(args):\n"
+            "    states.append([gc.isenabled(), gc.get_freeze_count() > 0])\n"
+            "    out = load(args)\n"
+            "    states.append([gc.isenabled(), gc.get_freeze_count() > 0])\n"
+            "    return out\n"
+            "cli._recogniser = spy\n"
+            "cli.exit_with = lambda status: print(json.dumps([status, states]))\n"
+            f"sys.argv = {argv!r}\n"
+            "runpy.run_module('dsq', run_name='__main__', alter_sys=True)\n")
+    run = subprocess.run([sys.executable, "-c", code], cwd=ROOT, capture_output=True, text=True, timeout=300)
+    assert run.returncode == 0, run.stderr[-3000:]
+    status, states = json.loads(run.stdout.strip().splitlines()[-1])
+    assert status == 0
+    assert states == [[False, False], [True, True]]
+
+
+def test_the_collector_resumes_only_after_a_pause_it_was_told_of() -> None:
+    import gc
+
+    import dsq.cli as cli
+
+    assert gc.isenabled()
+    gc.disable()  # a user's own choice: not resumed
+    try:
+        cli._resume_collector()
+        assert not gc.isenabled()
+        cli.resume_collector_later()  # python -m dsq's pause
+        cli._resume_collector()
+        assert gc.isenabled() and gc.get_freeze_count() > 0
+        cli._resume_collector()  # once only
+        assert gc.isenabled()
+    finally:
+        gc.unfreeze()
+        gc.enable()
