@@ -182,3 +182,65 @@ def test_recognise_rests_the_estimate_on_the_table(box_file, tmp_path: Path) -> 
                             torch.from_numpy(np.stack([d.pose for d in dsqs])))
         lowest[name] = float(grid[..., 2].min())
     assert abs(lowest["table"]) <= abs(lowest["none"]) + 1e-4, lowest
+
+
+def _tilted_frame() -> tuple[np.ndarray, np.ndarray, float]:
+    """A table (8,000 points with 1 mm noise) on the plane n·x + d = 0, a smaller plane (a box's
+    face, 2,000 points) at an angle to it, and 1,000 uniform outliers; returns the points, n, d."""
+    rng = np.random.default_rng(3)
+    normal = np.array([0.1, -0.3, 0.95])
+    normal /= np.linalg.norm(normal)
+    offset = -0.8
+    u = np.cross(normal, [1.0, 0.0, 0.0])
+    u /= np.linalg.norm(u)
+    v = np.cross(normal, u)
+    st = rng.uniform(-0.4, 0.4, size=(8000, 2))
+    table = -offset * normal + st[:, :1] * u + st[:, 1:] * v + rng.normal(0.0, 0.001, (8000, 1)) * normal
+    face = 0.1 * normal + rng.uniform(-0.05, 0.05, size=(2000, 1)) * u + rng.uniform(0.0, 0.1, size=(2000, 1)) * normal
+    face = face - offset * normal
+    outliers = rng.uniform(-0.5, 0.5, size=(1000, 3)) + [0.0, 0.0, 0.8]
+    return np.concatenate([table, face, outliers]), normal, offset
+
+
+def test_ransac_finds_the_largest_plane_and_its_inliers() -> None:
+    from dsq.estimate.table import ransac_plane
+
+    points, normal, offset = _tilted_frame()
+    found, d, inliers = ransac_plane(points, 0.004, 500, np.random.default_rng(0))
+    sign = 1.0 if found @ normal > 0 else -1.0
+    assert np.degrees(np.arccos(min(1.0, sign * found @ normal))) < 1.0
+    assert abs(sign * d - offset) < 0.003
+    assert inliers.dtype == bool and inliers.shape == (len(points),)
+    assert np.array_equal(inliers, np.abs(points @ found + d) < 0.004)
+    assert inliers[:8000].mean() > 0.9 and inliers[8000:10000].mean() < 0.1  # the table, not the face
+    again = ransac_plane(points, 0.004, 500, np.random.default_rng(0))
+    assert np.array_equal(again[0], found) and again[1] == d and np.array_equal(again[2], inliers)
+
+
+def test_ransac_skips_degenerate_triples_and_refuses_collinear_points() -> None:
+    from dsq.estimate.table import ransac_plane
+
+    line = np.linspace(0.0, 1.0, 50)[:, None] * [1.0, 2.0, 3.0]
+    with pytest.raises(ValueError, match="collinear"):
+        ransac_plane(line, 0.001, 100, np.random.default_rng(0))
+    square = np.array([[0.0, 0.0, 0.5], [1.0, 0.0, 0.5], [0.0, 1.0, 0.5], [1.0, 1.0, 0.5]])
+    normal, offset, inliers = ransac_plane(square, 1e-6, 50, np.random.default_rng(0))  # repeats drawn, skipped
+    assert np.allclose(np.abs(normal), [0.0, 0.0, 1.0]) and abs(abs(offset) - 0.5) < 1e-12 and inliers.all()
+    with pytest.raises(ValueError, match="n >= 3"):
+        ransac_plane(square[:2], 0.001, 10, np.random.default_rng(0))
+
+
+def test_least_squares_plane_of_exact_points_and_refinement_to_a_fixed_point() -> None:
+    from dsq.estimate.table import least_squares_plane, ransac_plane, refine_plane
+
+    points, normal, offset = _tilted_frame()
+    table = points[:8000]
+    exact = table - np.outer(table @ normal + offset, normal)  # projected onto the plane
+    fitted, d = least_squares_plane(exact)
+    sign = 1.0 if fitted @ normal > 0 else -1.0
+    assert np.allclose(sign * fitted, normal, atol=1e-12) and abs(sign * d - offset) < 1e-12
+    # Two RANSAC runs of other seeds pick other hypotheses; the refinement takes both to one plane.
+    starts = [ransac_plane(points, 0.004, 300, np.random.default_rng(s))[:2] for s in (1, 2)]
+    assert not np.array_equal(starts[0][0], starts[1][0])
+    refined = [refine_plane(points, n if n @ normal > 0 else -n, d if n @ normal > 0 else -d, 0.004) for n, d in starts]
+    assert np.allclose(refined[0][0], refined[1][0], atol=1e-12) and abs(refined[0][1] - refined[1][1]) < 1e-12

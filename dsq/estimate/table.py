@@ -2,7 +2,10 @@
 
 The plane bounds the object from below and touches its lowest point, which is evidence for the
 unseen underside (:mod:`dsq.estimate.visibility`). numpy only, so the command line can refuse a
-bad ``--table`` before torch is imported.
+bad ``--table`` before torch is imported. Finding a table in a cloud takes three steps, shared by
+``dsq scene`` (:func:`dsq.scene.segmentation.fit_table`) and the trials' perception
+(:func:`dsq.sim.perception.fit_table_plane`): :func:`ransac_plane`, :func:`refine_plane`, then
+:func:`least_squares_plane` of the inliers.
 """
 
 from __future__ import annotations
@@ -13,7 +16,8 @@ import numpy as np
 
 from dsq.errors import DsqError
 
-__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "parse_table", "refine_plane"]
+__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "least_squares_plane",
+           "parse_table", "ransac_plane", "refine_plane"]
 
 
 class TablePlaneError(DsqError):
@@ -108,14 +112,63 @@ def check_table(plane: TablePlane, points: np.ndarray, viewpoint: np.ndarray | N
     return plane
 
 
+#: Points every RANSAC hypothesis is first counted on (:func:`ransac_plane`).
+RANSAC_SCREEN_POINTS = 2000
+#: Hypotheses with the best screening counts that are then counted on every point.
+RANSAC_FINALISTS = 16
+
+
+def ransac_plane(points: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator
+                 ) -> tuple[np.ndarray, float, np.ndarray]:
+    """The largest plane of ``points`` (n, 3, n >= 3) by RANSAC: ``iterations`` planes through
+    three points drawn from ``rng``, the one with the most points within ``threshold`` m wins.
+
+    Every hypothesis is counted on :data:`RANSAC_SCREEN_POINTS` points drawn from ``rng``, the
+    :data:`RANSAC_FINALISTS` best again on all n (ties: the earliest hypothesis): counting 1000
+    hypotheses on 30,000 points would cost 30 million distances, and the plane a caller wants
+    (the largest) is far ahead on any sample. Collinear or repeated triples are skipped.
+    Returns the unit normal (3,) (either orientation), the offset d of n·x + d = 0 and the
+    inlier mask (n,) bool. Deterministic for a given generator state; numpy only, where
+    open3d's ``segment_plane`` costs its import (0.4–0.5 s of ``dsq scene``'s start-up) and runs
+    its iterations on several threads, so that a seeded call may pick another plane each run."""
+    points = np.asarray(points, dtype=np.float64)
+    n = len(points)
+    if points.ndim != 2 or points.shape[1] != 3 or n < 3:
+        raise ValueError(f"ransac_plane needs (n >= 3, 3) points, got shape {points.shape}")
+    triples = rng.integers(0, n, size=(int(iterations), 3))
+    first = points[triples[:, 0]]
+    normals = np.cross(points[triples[:, 1]] - first, points[triples[:, 2]] - first)
+    length = np.linalg.norm(normals, axis=1)
+    usable = length > 1e-12
+    if not usable.any():
+        raise ValueError("ransac_plane: every drawn triple of points is collinear")
+    normals = normals[usable] / length[usable, None]
+    offsets = -np.einsum("hi,hi->h", normals, first[usable])
+    screen = points[rng.choice(n, size=min(RANSAC_SCREEN_POINTS, n), replace=False)]
+    screened = (np.abs(screen @ normals.T + offsets) < threshold).sum(axis=0)  # (h,)
+    finalists = np.sort(np.argsort(-screened, kind="stable")[:RANSAC_FINALISTS])
+    counts = (np.abs(points @ normals[finalists].T + offsets[finalists]) < threshold).sum(axis=0)
+    best = int(finalists[int(np.argmax(counts))])
+    normal, offset = normals[best], float(offsets[best])
+    return normal, offset, np.abs(points @ normal + offset) < threshold
+
+
+def least_squares_plane(points: np.ndarray) -> tuple[np.ndarray, float]:
+    """Unit normal (3,) and offset of the least-squares plane of ``points`` (n >= 3, 3): the
+    normal is the smallest singular vector of the centred points (either orientation)."""
+    centroid = points.mean(axis=0)
+    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][2]
+    return normal, float(-normal @ centroid)
+
+
 def refine_plane(points: np.ndarray, normal: np.ndarray, offset: float, scale: float, iterations: int = 200,
                  tolerance: float = 1e-13) -> tuple[np.ndarray, float]:
     """A plane (unit ``normal`` (3,), ``offset``) of ``points`` (n, 3) refined by iteratively
     reweighted least squares with Tukey's biweight (residual scale ``scale`` m, the points
     within 2 ``scale`` of the start), until a step moves it less than ``tolerance``. From any
-    start near the same plane it converges to the same plane, which removes the run-to-run
-    differences of a multi-threaded RANSAC (open3d's). Returns the normal, oriented like the
-    start's, and the offset."""
+    start near the same plane it converges to the same plane: the result does not hang on which
+    of RANSAC's near-equal hypotheses won. Returns the normal, oriented like the start's, and
+    the offset."""
     near = points[np.abs(points @ normal + offset) < 2.0 * scale]
     for _ in range(iterations if len(near) >= 3 else 0):
         weights = np.clip(1.0 - ((near @ normal + offset) / scale) ** 2, 0.0, None) ** 2

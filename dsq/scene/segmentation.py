@@ -1,10 +1,10 @@
 """A tabletop depth frame → its table plane and one pixel mask per object on it.
 
 1. :func:`backproject`: every pixel with a return → a camera-frame point (OpenCV axes).
-2. :func:`fit_table`: the largest plane, by open3d's seeded RANSAC (``segment_plane``) on a
-   subsample, refined by Tukey-biweight least squares (which converges to the same plane
-   whichever hypothesis open3d's threads picked, so the plane is reproducible) and by a final
-   least-squares fit to its inliers; its normal points towards the camera. It is the table
+2. :func:`fit_table`: the largest plane, by seeded RANSAC (:func:`dsq.estimate.table.ransac_plane`)
+   on a subsample, refined by Tukey-biweight least squares (which converges to the same plane
+   whichever of the near-equal hypotheses won) and by a final least-squares fit to its
+   inliers; its normal points towards the camera. It is the table
    only when it is wide (:data:`MIN_TABLE_SPAN`) and what stands off it stands on the camera's
    side (an object's face, the largest plane of a frame with no table, has the rest of its
    object behind it).
@@ -33,9 +33,10 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsq.errors import DsqError
-from dsq.estimate.table import TablePlane, refine_plane
+from dsq.estimate.table import TablePlane, least_squares_plane, ransac_plane, refine_plane
 from dsq.render.camera import Intrinsics
 from dsq.scene.creases import CREASE_CONCAVITY, crease_pixels
+from dsq.seeding import rng_for
 
 __all__ = [
     "DEPTH_JUMP",
@@ -111,13 +112,6 @@ class TableFit:
     sigma: float
 
 
-def _least_squares(points: np.ndarray) -> tuple[np.ndarray, float]:
-    """Unit normal (3,) and offset of the least-squares plane of ``points`` (n, 3)."""
-    centroid = points.mean(axis=0)
-    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][2]
-    return normal, float(-normal @ centroid)
-
-
 def _check_table(points: np.ndarray, inliers: np.ndarray, heights: np.ndarray) -> None:
     """:class:`SceneError` unless the plane's ``inliers`` (n,) span :data:`MIN_TABLE_SPAN` and
     the points off it (``heights`` (n,)) stand mostly on the camera's side."""
@@ -139,22 +133,20 @@ def _check_table(points: np.ndarray, inliers: np.ndarray, heights: np.ndarray) -
 
 def fit_table(points: np.ndarray, seed: int = 0) -> TableFit:
     """The table of a frame's camera-frame ``points`` (n, 3) (module docstring, step 2);
-    ``seed`` seeds open3d's RANSAC. :class:`SceneError` when the largest plane is no table."""
-    import open3d as o3d
-
+    ``seed`` seeds the RANSAC (``rng_for(seed, "table-ransac")``). :class:`SceneError` when the
+    largest plane is no table."""
     points = np.asarray(points, dtype=np.float64)
     if len(points) < 3:
         raise SceneError(f"no table found: the frame has {len(points)} points with a depth")
     sample = points[:: max(1, -(-len(points) // RANSAC_POINTS))]
-    o3d.utility.random.seed(int(seed) % (2**31 - 1))
-    cloud = o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(sample)))
-    model, _ = cloud.segment_plane(PLANE_THRESHOLD, 3, RANSAC_ITERATIONS)
-    model = np.asarray(model, dtype=np.float64)
-    normal, offset = refine_plane(sample, model[:3] / np.linalg.norm(model[:3]),
-                                  model[3] / np.linalg.norm(model[:3]), PLANE_THRESHOLD)
+    try:
+        normal, offset, _ = ransac_plane(sample, PLANE_THRESHOLD, RANSAC_ITERATIONS, rng_for(seed, "table-ransac"))
+    except ValueError:
+        raise SceneError("no table found: no three points of the frame span a plane") from None
+    normal, offset = refine_plane(sample, normal, offset, PLANE_THRESHOLD)
     inliers = np.abs(points @ normal + offset) < PLANE_THRESHOLD
     if inliers.sum() >= 3:
-        normal, offset = _least_squares(points[inliers])
+        normal, offset = least_squares_plane(points[inliers])
     if offset < 0.0:  # the camera (the origin) must be above: height of the origin = offset
         normal, offset = -normal, -offset
     heights = points @ normal + offset

@@ -13,9 +13,9 @@ Two steps, as on the real robot:
    into the world by the current ``geom_xpos`` / ``geom_xmat``. What the camera sees of the
    object is therefore its *collision* geometry (exact for box, cylinder and ellipsoid parts;
    inscribed convex hulls, within about 1 % of the size, for the others — docs/simulation.md).
-2. :func:`segment_object` removes the table and keeps the object: RANSAC plane fit (open3d
-   ``segment_plane``, seeded) refined by reweighted least squares, the points above it by a
-   noise-scaled margin, the largest DBSCAN cluster (open3d ``cluster_dbscan``) inside an
+2. :func:`segment_object` removes the table and keeps the object: RANSAC plane fit (seeded,
+   :func:`dsq.estimate.table.ransac_plane`) refined by reweighted least squares, the points
+   above it by a noise-scaled margin, the largest DBSCAN cluster (open3d ``cluster_dbscan``) inside an
    optional workspace box, the stripe of the object's base that the margin cut off (points
    of the band inside the cluster's footprint), and open3d's statistical outlier removal.
    Parameters are documented on :func:`segment_points` and in docs/perception.md.
@@ -35,12 +35,13 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
-from dsq.estimate.table import refine_plane
+from dsq.estimate.table import least_squares_plane, ransac_plane, refine_plane
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.camera import Intrinsics
 from dsq.render.noise import noisy_depth
 from dsq.render.raycast import box_corners, build_scene, cast_views, face_normals, unproject
 from dsq.render.settings import RenderSettings
+from dsq.seeding import rng_for
 from dsq.sim import panda
 from dsq.sim.scene import OBJECT_BODY, Scene, SceneConfig
 
@@ -292,25 +293,6 @@ def _cloud(points: np.ndarray) -> o3d.geometry.PointCloud:
     return o3d.geometry.PointCloud(o3d.utility.Vector3dVector(np.ascontiguousarray(points, dtype=np.float64)))
 
 
-def _fit_plane(points: np.ndarray) -> np.ndarray:
-    """Least-squares plane (4,) of ``points`` (n, 3): unit normal = smallest singular vector."""
-    centroid = points.mean(axis=0)
-    normal = np.linalg.svd(points - centroid, full_matrices=False)[2][2]
-    return np.append(normal, -normal @ centroid)
-
-
-def _refine_plane(
-    points: np.ndarray, plane: np.ndarray, threshold: float, iterations: int = 200, tolerance: float = 1e-13
-) -> np.ndarray:
-    """Refine a RANSAC plane (4,) of ``points`` (n, 3) with
-    :func:`dsq.estimate.table.refine_plane` (Tukey's biweight, scale ``threshold``, to
-    ``tolerance``), so that open3d's multi-threaded RANSAC gives the same plane on every run.
-    Returns the plane (4,), unit normal oriented like the start's."""
-    normal, offset = plane[:3] / np.linalg.norm(plane[:3]), plane[3] / np.linalg.norm(plane[:3])
-    normal, offset = refine_plane(points, normal, offset, threshold, iterations, tolerance)
-    return np.append(normal, offset)
-
-
 def _seed(seed: int | np.random.Generator) -> int:
     if isinstance(seed, np.random.Generator):
         return int(seed.integers(0, 2**31 - 1))
@@ -329,14 +311,13 @@ def fit_table_plane(
 ) -> tuple[np.ndarray, np.ndarray]:
     """The table plane of ``points`` (n, 3) and its inliers.
 
-    1. RANSAC: open3d ``segment_plane`` (3-point hypotheses, ``iterations``, inliers within
-       ``distance_threshold`` m) on every k-th point, k = ceil(n / ``sample_points``), after
-       seeding open3d's global generator (``o3d.utility.random.seed``) with ``seed`` (or one
-       integer drawn from it when it is a generator).
-    2. Refinement: Tukey-biweight IRLS on the same points (:func:`_refine_plane`). open3d
-       runs its RANSAC iterations on several threads, so even a seeded call may pick another
-       hypothesis from run to run; the refinement converges to the same plane from all of
-       them, so the result is reproducible (and independent of ``seed`` in practice).
+    1. RANSAC (:func:`dsq.estimate.table.ransac_plane`: 3-point hypotheses, ``iterations``,
+       inliers within ``distance_threshold`` m) on every k-th point, k = ceil(n /
+       ``sample_points``), drawn from ``rng_for(s, "table-ransac")`` with s = ``seed`` (or one
+       integer drawn from it when it is a generator) plus the attempt's number.
+    2. Refinement: Tukey-biweight IRLS on the same points
+       (:func:`dsq.estimate.table.refine_plane`, to 1e-13): it converges to the same plane from
+       any of the near-equal hypotheses, so the result is independent of ``seed`` in practice.
     3. Inliers: all points within ``distance_threshold`` of it, fitted once more by least
        squares (identical inlier sets give bit-identical planes).
 
@@ -361,12 +342,13 @@ def fit_table_plane(
     for attempt in range(max_planes if hint is not None else 1):
         if len(remaining) < 3:
             break
-        o3d.utility.random.seed(base_seed + attempt)
-        model, found = _cloud(sample[remaining]).segment_plane(distance_threshold, 3, iterations)
-        plane = _refine_plane(sample, np.asarray(model, dtype=np.float64), distance_threshold)
+        normal, offset, found = ransac_plane(sample[remaining], distance_threshold, iterations,
+                                             rng_for(base_seed + attempt, "table-ransac"))
+        normal, offset = refine_plane(sample, normal, offset, distance_threshold)
+        plane = np.append(normal, offset)
         inliers = np.abs(points @ plane[:3] + plane[3]) < distance_threshold
         if inliers.sum() >= 3:
-            fitted = _fit_plane(points[inliers])
+            fitted = np.append(*least_squares_plane(points[inliers]))
             plane = fitted if fitted[:3] @ plane[:3] >= 0 else -fitted
         if hint is None:
             heights = points[~inliers] @ plane[:3] + plane[3]
@@ -377,7 +359,7 @@ def fit_table_plane(
             plane = -plane
         if plane[:3] @ hint >= math.cos(max_tilt):
             return plane, inliers
-        remaining = np.setdiff1d(remaining, remaining[np.asarray(found, dtype=np.int64)])
+        remaining = remaining[~found]
     raise ValueError("no plane within max_tilt of the table normal hint")
 
 
