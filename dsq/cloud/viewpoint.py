@@ -26,6 +26,9 @@ MIN_HULL_MARGIN = 0.005
 #: A real view sees its points at incidence angles below about 80°: a viewpoint from which
 #: the median point is seen more edge-on than this cannot have taken the scan.
 MAX_MEDIAN_INCIDENCE_DEG = 80.0
+#: Points the median incidence is taken over. On 60 rendered test views (medians 27–72°) 500
+#: read 0.9° RMS and at most 3.0° off the figure over 2000, and cost 2.6 ms instead of 8.5.
+INCIDENCE_SAMPLES = 500
 
 
 def check_viewpoint(points: np.ndarray, viewpoint: np.ndarray) -> np.ndarray:
@@ -86,10 +89,10 @@ def _hull_distance(points: np.ndarray, viewpoint: np.ndarray) -> float:
 def _median_incidence_deg(points: np.ndarray, rays: np.ndarray, neighbours: int = 12) -> float:
     """Median angle (degrees) between the rays from the viewpoint, ``rays`` (n, 3), and the
     surface normals of ``points`` (n, 3), from a plane fit to each point's ``neighbours``
-    nearest points (at most 2000 points, evenly strided)."""
+    nearest points (at most :data:`INCIDENCE_SAMPLES` points, evenly strided)."""
     from scipy.spatial import cKDTree
 
-    step = max(1, len(points) // 2000)
+    step = max(1, len(points) // INCIDENCE_SAMPLES)
     sample, sample_rays = points[::step], rays[::step]
     k = min(neighbours, len(points))
     _, index = cKDTree(points).query(sample, k=k)

@@ -53,7 +53,7 @@ from dsq.estimate.evidence import (
 )
 from dsq.nets.sdsfn import A_MIN, decode, encode
 from dsq.shape.deformation import deform, undeform
-from dsq.shape.implicit import from_canonical, radial_distance, surface_radius, to_canonical
+from dsq.shape.implicit import from_canonical, surface_radius, to_canonical
 from dsq.shape.primitive import DSQ
 
 __all__ = [
@@ -157,17 +157,35 @@ def _outline_mask(part_mask: torch.Tensor | None, points: int) -> torch.Tensor |
     return part_mask.repeat_interleave(points // part_mask.shape[1], dim=1)
 
 
+def _radial_gaps(points: torch.Tensor, params: torch.Tensor, pose: torch.Tensor) -> tuple[torch.Tensor, torch.Tensor]:
+    """‖u‖ − r(u) (R · K, m) of ``points`` (m, 3), or (R, m, 3) one set per union, to every
+    part of R unions of K DSQs, params (R, K, 8) and poses (R, K, 4, 4), on the undeformed
+    points u, and ``valid`` (R · K, m), False past a taper's tip. One chain of tensor ops for
+    every point set a caller concatenates: the descent's cost is the ops' count, not their size."""
+    runs, parts = params.shape[:2]
+    flat_params, flat_pose = params.reshape(runs * parts, 8), pose.reshape(runs * parts, 4, 4)
+    u, valid = undeform(to_canonical(_per_part(points, runs, parts), flat_pose), flat_params)
+    norm = torch.sqrt((u * u).sum(-1) + 1e-24)
+    return norm - surface_radius(u, flat_params), valid
+
+
+def _union_min(values: torch.Tensor, runs: int, parts: int) -> torch.Tensor:
+    """The minimum over the K parts of per-part ``values`` (R · K, m): (R, m)."""
+    return values.reshape(runs, parts, -1).min(dim=1).values
+
+
+def _signed(gaps: torch.Tensor, valid: torch.Tensor) -> torch.Tensor:
+    """Signed radial distances: ``gaps`` where ``valid``, :data:`_OUTSIDE` past a taper's tip."""
+    return torch.where(valid, gaps, torch.full_like(gaps, _OUTSIDE))
+
+
 def union_signed_distance(points: torch.Tensor, params: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
     """Signed radial distance (R, m) of ``points`` (m, 3), or (R, m, 3) one set per union, to
     unions of K DSQs, params (R, K, 8) and poses (R, K, 4, 4): the minimum over parts of
     ‖u‖ − r(u) on the undeformed point u, negative inside; points past a taper's tip count as
     outside."""
-    runs, parts = params.shape[:2]
-    flat_params, flat_pose = params.reshape(runs * parts, 8), pose.reshape(runs * parts, 4, 4)
-    u, valid = undeform(to_canonical(_per_part(points, runs, parts), flat_pose), flat_params)
-    norm = torch.sqrt((u * u).sum(-1) + 1e-24)
-    signed = torch.where(valid, norm - surface_radius(u, flat_params), torch.full_like(norm, _OUTSIDE))
-    return signed.reshape(runs, parts, -1).min(dim=1).values
+    gaps, valid = _radial_gaps(points, params, pose)
+    return _union_min(_signed(gaps, valid), *params.shape[:2])
 
 
 def _pseudo_huber(x: torch.Tensor) -> torch.Tensor:
@@ -185,22 +203,27 @@ def visibility_terms(params: torch.Tensor, pose: torch.Tensor, evidence: ViewEvi
     (one view per run, its padded parts left out of every term)."""
     L = evidence.scale
     runs, parts = params.shape[:2]
-    u, _ = undeform(to_canonical(_per_part(evidence.observed, runs, parts), pose.reshape(-1, 4, 4)),
-                    params.reshape(-1, 8))
-    delta = radial_distance(u, params.reshape(-1, 8)).reshape(runs, parts, -1).min(dim=1).values / L
-    surface = _pseudo_huber(delta).mean(-1)
-    free = _pseudo_huber(torch.relu(-union_signed_distance(evidence.free, params, pose) / L)).mean(-1)
+    # The observed, free-space and completion samples through one chain of ops (_radial_gaps).
+    sets = [evidence.observed, evidence.free]
+    if evidence.completion is not None:
+        sets += list(evidence.completion)
+    gaps, valid = _radial_gaps(torch.cat(sets, dim=-2), params, pose)
+    bounds = np.cumsum([0] + [s.shape[-2] for s in sets])
+    gap, ok = ([g[:, lo:hi] for lo, hi in zip(bounds[:-1], bounds[1:])] for g in (gaps, valid))
+    # The surface term takes |‖u‖ − r(u)| wherever u lies, past a taper's tip too.
+    surface = _pseudo_huber(_union_min(gap[0].abs(), runs, parts) / L).mean(-1)
+    free = _pseudo_huber(torch.relu(-_union_min(_signed(gap[1], ok[1]), runs, parts) / L)).mean(-1)
     outline = surface_grid(params.reshape(-1, 8), pose.reshape(-1, 4, 4)).reshape(runs, -1, 3)
     mask = _outline_mask(evidence.part_mask, outline.shape[1])
     silhouette = _mean(_pseudo_huber(silhouette_gap(outline, evidence) / L), mask)
     table = torch.zeros_like(surface) if evidence.table is None else table_term(outline, evidence)
     completion = torch.zeros_like(surface)
     if evidence.completion is not None:
-        filled, empty = evidence.completion
-        if len(filled):
-            completion = completion + _pseudo_huber(torch.relu(union_signed_distance(filled, params, pose) / L)).mean(-1)
-        if len(empty):
-            completion = completion + _pseudo_huber(torch.relu(-union_signed_distance(empty, params, pose) / L)).mean(-1)
+        filled, empty = (_union_min(_signed(g, v), runs, parts) / L for g, v in zip(gap[2:], ok[2:]))
+        if filled.shape[-1]:
+            completion = completion + _pseudo_huber(torch.relu(filled)).mean(-1)
+        if empty.shape[-1]:
+            completion = completion + _pseudo_huber(torch.relu(-empty)).mean(-1)
     return {"surface": surface, "free": free, "silhouette": silhouette, "table": table, "completion": completion}
 
 
