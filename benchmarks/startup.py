@@ -54,12 +54,13 @@ UNNEEDED = ("open3d", "trimesh", "pyarrow", "mujoco", "manifold3d", "matplotlib"
 _TORCH = ("import gc, time\nbegan = time.perf_counter()\nimport torch\nprint(time.perf_counter() - began)\n"
           "gc.freeze()")
 
-# The command as ``python -m dsq`` runs it, with the estimate's seconds written to stderr last.
+# The command as ``python -m dsq`` runs it (dsq.cli.run: the collector paused for the imports),
+# with the estimate's seconds written to stderr last.
 _TIMED = """
 import sys, time
 import dsq.cli as cli
 spent, cpu = [], []
-estimate = cli.estimate
+estimate, exit_with = cli.estimate, cli.exit_with
 def timed(*args, **kwargs):
     began, began_cpu = time.perf_counter(), time.process_time()
     try:
@@ -67,10 +68,11 @@ def timed(*args, **kwargs):
     finally:
         spent.append(time.perf_counter() - began)
         cpu.append(time.process_time() - began_cpu)
-cli.estimate = timed
-status = cli.main(sys.argv[1:])
-print(f"estimate_s={sum(spent)!r} {sum(cpu)!r}", file=sys.stderr)
-cli.exit_with(status)
+def timed_exit(status):
+    print(f"estimate_s={sum(spent)!r} {sum(cpu)!r}", file=sys.stderr)
+    exit_with(status)
+cli.estimate, cli.exit_with = timed, timed_exit
+cli.run(sys.argv[1:])
 """
 
 

@@ -607,22 +607,27 @@ def main(argv: list[str] | None = None) -> int:
     return 2
 
 
-#: True while ``python -m dsq`` runs with the cyclic garbage collector paused for its imports.
+#: True while :func:`run` has the cyclic garbage collector paused for the imports.
 _collector_paused = False
 
 
-def resume_collector_later() -> None:
-    """Note that the caller paused the cyclic garbage collector (:func:`gc.disable`) for the
-    imports, and that it resumes once the networks are loaded. ``python -m dsq`` pauses it before
-    its first import: torch's import and the models' make a few hundred thousand objects, all
-    kept until exit, and the collections they would trigger find no garbage (0.1–0.3 s of the
-    command's 2 s start-up on 2 cores)."""
+def run(argv: list[str] | None = None) -> NoReturn:
+    """``python -m dsq``: :func:`main` (``argv``, default the process's arguments) as a process
+    of its own, ended by :func:`exit_with`.
+
+    The cyclic garbage collector is paused until the networks are loaded: torch's import and
+    the models' make some 170,000 objects, all kept until exit, and the collections
+    they would trigger find no garbage (0.2–0.3 s of the command's 2 s on 2 cores). A collector
+    the caller had switched off stays off."""
     global _collector_paused
-    _collector_paused = True
+    if gc.isenabled():
+        gc.disable()
+        _collector_paused = True
+    exit_with(main(argv))
 
 
 def _resume_collector() -> None:
-    """End the pause :func:`resume_collector_later` noted, if there is one. What the imports made
+    """End :func:`run`'s pause of the collector, if there is one. What the imports made
     is frozen first (:func:`gc.freeze`): it lives until exit, so later collections need not walk
     it."""
     global _collector_paused

@@ -122,7 +122,7 @@ def test_the_collector_resumes_only_after_a_pause_it_was_told_of() -> None:
     try:
         cli._resume_collector()
         assert not gc.isenabled()
-        cli.resume_collector_later()  # python -m dsq's pause
+        cli._collector_paused = True  # as run() leaves it
         cli._resume_collector()
         assert gc.isenabled() and gc.get_freeze_count() > 0
         cli._resume_collector()  # once only
