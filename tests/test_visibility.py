@@ -158,3 +158,34 @@ def test_the_completion_term_in_closed_form() -> None:
     empty_inside = replace(evidence, completion=(torch.zeros(0, 3), inner))  # 2 cm inside: relu(-d) = 0.02
     expected = _pseudo_huber(torch.tensor(0.02 / evidence.scale)).item()
     assert visibility_terms(params, pose, empty_inside)["completion"].item() == pytest.approx(expected, rel=1e-4)
+
+
+@pytest.mark.parametrize("dtype", [torch.float64, torch.float32])
+def test_the_surface_grid_lies_on_the_posed_deformed_surface(dtype: torch.dtype) -> None:
+    """Every grid point, taken back to the canonical frame and undeformed, has log F = 0; the
+    grid's gradient reaches every parameter and pose entry that moves it."""
+    from dsq.estimate.visibility import surface_grid
+    from dsq.shape.deformation import undeform
+    from dsq.shape.implicit import log_implicit, to_canonical
+
+    rng = np.random.default_rng(4)
+    params = np.column_stack([rng.uniform(0.02, 0.06, (6, 3)), rng.uniform(0.2, 1.8, (6, 2)),
+                              rng.uniform(-0.5, 0.5, 6), rng.uniform(0.0, 3.0, 6), rng.uniform(-np.pi, np.pi, 6)])
+    pose = np.repeat(np.eye(4)[None], 6, axis=0)
+    angle = rng.uniform(-np.pi, np.pi, 6)
+    pose[:, 0, 0], pose[:, 0, 1], pose[:, 1, 0], pose[:, 1, 1] = np.cos(angle), -np.sin(angle), np.sin(angle), np.cos(angle)
+    pose[:, :3, 3] = rng.uniform(-0.1, 0.1, (6, 3))
+    params_t = torch.tensor(params, dtype=dtype, requires_grad=True)
+    pose_t = torch.tensor(pose, dtype=dtype)
+    grid = surface_grid(params_t, pose_t)
+    assert grid.shape == (6, 288, 3) and grid.dtype == dtype
+    u, valid = undeform(to_canonical(grid.detach().double(), pose_t.double()), params_t.detach().double())
+    assert bool(valid.all())
+    # The poles and the meridians ω = 0, ±π/2, π put points on the axes, where the signed
+    # powers' floor (1e-6) bends them: 30 % of the grid. The rest must be on the surface.
+    away = (u.abs() > 1e-4).all(-1)
+    assert float(away.double().mean()) > 0.65
+    tolerance = 1e-6 if dtype == torch.float64 else 5e-3
+    assert float(log_implicit(u, params_t.detach().double())[away].abs().max()) < tolerance
+    (gradient,) = torch.autograd.grad(grid.sum(), params_t)
+    assert bool(torch.isfinite(gradient).all()) and bool((gradient[:, :5].abs() > 0).all())

@@ -34,6 +34,7 @@ seeded with 0, and the descent has no randomness.
 
 from __future__ import annotations
 
+import functools
 from dataclasses import dataclass
 from typing import Sequence
 
@@ -106,20 +107,25 @@ _ETA, _OMEGA = (g.reshape(-1) for g in np.meshgrid(np.linspace(-np.pi / 2, np.pi
                                                     np.linspace(-np.pi, np.pi, 24, endpoint=False), indexing="ij"))
 
 
+@functools.lru_cache(maxsize=4)
+def _grid_factors(dtype: torch.dtype) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
+    """The constant halves of :func:`surface_grid`'s signed powers sign(t) |t|^e: for t = cos η,
+    cos ω, sin ω and sin η at the grid, (sign(t), max(|t|, 1e-6)), each (1, M), in ``dtype``.
+    Made once: the descent's cost is its count of ops, and these are 24 of them per step."""
+    eta, omega = torch.as_tensor(_ETA, dtype=dtype), torch.as_tensor(_OMEGA, dtype=dtype)
+    return tuple((torch.sign(t[None]), t[None].abs().clamp_min(1e-6))
+                 for t in (torch.cos(eta), torch.cos(omega), torch.sin(omega), torch.sin(eta)))
+
+
 def surface_grid(params: torch.Tensor, pose: torch.Tensor) -> torch.Tensor:
     """Points (B, M, 3) on the posed, deformed surfaces of DSQs params (B, 8), poses (B, 4, 4),
     at a fixed grid of the superquadric angles (M = 288); differentiable in both."""
-    eta = torch.as_tensor(_ETA, dtype=params.dtype)
-    omega = torch.as_tensor(_OMEGA, dtype=params.dtype)
-
-    def spow(t: torch.Tensor, e: torch.Tensor) -> torch.Tensor:
-        return torch.sign(t) * t.abs().clamp_min(1e-6).pow(e)
-
+    (sign_ce, abs_ce), (sign_co, abs_co), (sign_so, abs_so), (sign_se, abs_se) = _grid_factors(params.dtype)
     e1, e2 = params[:, 3:4], params[:, 4:5]
-    ce = spow(torch.cos(eta)[None], e1)
-    u = torch.stack([params[:, 0:1] * ce * spow(torch.cos(omega)[None], e2),
-                     params[:, 1:2] * ce * spow(torch.sin(omega)[None], e2),
-                     params[:, 2:3] * spow(torch.sin(eta)[None], e1)], dim=-1)
+    ce = sign_ce * abs_ce.pow(e1)
+    u = torch.stack([params[:, 0:1] * ce * (sign_co * abs_co.pow(e2)),
+                     params[:, 1:2] * ce * (sign_so * abs_so.pow(e2)),
+                     params[:, 2:3] * (sign_se * abs_se.pow(e1))], dim=-1)
     return from_canonical(deform(u, params), pose)
 
 
