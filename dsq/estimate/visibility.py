@@ -111,7 +111,7 @@ _ETA, _OMEGA = (g.reshape(-1) for g in np.meshgrid(np.linspace(-np.pi / 2, np.pi
 def _grid_factors(dtype: torch.dtype) -> tuple[tuple[torch.Tensor, torch.Tensor], ...]:
     """The constant halves of :func:`surface_grid`'s signed powers sign(t) |t|^e: for t = cos η,
     cos ω, sin ω and sin η at the grid, (sign(t), max(|t|, 1e-6)), each (1, M), in ``dtype``.
-    Made once: the descent's cost is its count of ops, and these are 24 of them per step."""
+    Made once: the descent's cost is its count of ops, and these are 22 of them per step."""
     eta, omega = torch.as_tensor(_ETA, dtype=dtype), torch.as_tensor(_OMEGA, dtype=dtype)
     return tuple((torch.sign(t[None]), t[None].abs().clamp_min(1e-6))
                  for t in (torch.cos(eta), torch.cos(omega), torch.sin(omega), torch.sin(eta)))
