@@ -83,6 +83,36 @@ def test_the_replay_is_deterministic() -> None:
     assert first == second
 
 
+def test_a_light_block_squeezed_by_the_grip_force_is_held_as_at_a_four_times_finer_step() -> None:
+    # A Duplo brick's block (31.8 × 31.8 × 19.2 mm, 6.4 g): 2 μ F = 70 N against 0.06 N of
+    # weight. At 2 ms and 100 iterations Bullet let it slip out of the squeeze.
+    half = np.array([0.0159, 0.0159, 0.0096])
+    volume = 8.0 * float(np.prod(half))
+    block = ObjectGeometry([CollisionPiece("box", half, np.eye(4), volume)], volume)
+    grasp = top_grasp(0.5, 0.0, half[2])
+    path, durations = br.trial_hand_path(grasp, lift=0.10, carry_z=0.30, bin_xy=(0.3, -0.5))
+    outcomes = [br.replay_grasp(block, 0.0064, at(0.5, 0.0, half[2]), grasp, 2 * half[1], TrialPhysics(), 0.0,
+                                path, durations, numerics=numerics)
+                for numerics in (br.ReplayNumerics(), br.ReplayNumerics(br.TIMESTEP / 4, 100))]
+    assert [o.held for o in outcomes] == [True, True]
+    assert all(o.drift_m < 0.01 for o in outcomes)
+
+
+def test_the_client_runs_at_the_step_and_iterations_asked_for() -> None:
+    with br.bullet_client(br.ReplayNumerics(5e-4, 150)) as client:
+        engine = p.getPhysicsEngineParameters(physicsClientId=client)
+    assert engine["fixedTimeStep"] == pytest.approx(5e-4)
+    assert engine["numSolverIterations"] == 150
+    assert br.ReplayNumerics(1e-3, 300).steps(0.05) == 50
+    assert br.ReplayNumerics(1e-3, 300).steps(1e-5) == 1  # at least one step
+
+
+@pytest.mark.parametrize("timestep, iterations", [(0.0, 100), (-1e-3, 100), (0.02, 100), (1e-3, 0)])
+def test_replay_numerics_out_of_range_are_refused(timestep: float, iterations: int) -> None:
+    with pytest.raises(ValueError, match="replay numerics"):
+        br.ReplayNumerics(timestep, iterations)
+
+
 def _push(object_friction: float | None, pair: tuple[float, float] | None, push: float) -> float:
     """Effective μ of the cube pushed along the table by ``push`` × its weight for 0.4 s:
     (F − m a) / (m g) from the distance it slid. Either the module's mapping for

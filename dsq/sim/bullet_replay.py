@@ -83,8 +83,9 @@ MuJoCo's elliptic cones (the test pushes the block diagonally, where a pyramid w
 manifold.
 
 **Determinism.** Each replay connects its own ``p.DIRECT`` client and disconnects it in a
-``finally``; fixed :data:`TIMESTEP` and :data:`SOLVER_ITERATIONS`, no randomness: the same
-inputs give the same :class:`ReplayOutcome`.
+``finally``; a fixed step and solver iterations (:class:`ReplayNumerics`; by default
+:data:`TIMESTEP` and :data:`SOLVER_ITERATIONS`), no randomness: the same inputs give the same
+:class:`ReplayOutcome`.
 """
 
 from __future__ import annotations
@@ -110,8 +111,10 @@ __all__ = [
     "CLOSING_SPEED",
     "HOLD_TIME",
     "HULL_MARGIN",
+    "ReplayNumerics",
     "ReplayOutcome",
     "SETTLE_TIME",
+    "SOLVER_ITERATIONS",
     "TIMESTEP",
     "bullet_client",
     "contact_coefficients",
@@ -123,12 +126,14 @@ __all__ = [
     "trial_hand_path",
 ]
 
-#: Physics step (s), MuJoCo's 2 ms: the tests' grasps end the same at 0.5, 1 and 2 ms
-#: (checked), and the replay of every trial of the stage must stay cheap.
-TIMESTEP = 1.0 / 500.0
+#: Physics step (s) of the replay. Not MuJoCo's 2 ms: at 2 ms and 100 solver iterations,
+#: 21 of the stage's 90 household replays of DSQNet + visibility end otherwise than at
+#: 0.25 ms (light blocks squeezed by 70 N); at 1 ms and 300 iterations, 3
+#: (``python -m benchmarks.replay_numerics``; docs/engine_agreement.md, "Numerics").
+TIMESTEP = 1.0 / 1000.0
 #: Constraint-solver iterations per step (pybullet's default is 50): a squeezed object has
-#: contacts on both fingers and the table coupled through it, which converge more slowly.
-SOLVER_ITERATIONS = 100
+#: contacts on both fingers and the table coupled through it, which converge slowly.
+SOLVER_ITERATIONS = 300
 GRAVITY = 9.81
 #: The collision margin (m) pybullet gives a convex hull: its surface lies this far outside
 #: the hull's vertices (measured; ``changeDynamics(collisionMargin=…)`` changes it for a
@@ -161,6 +166,25 @@ GEAR_FORCE = 1000.0
 CONTACT_DISTANCE = 5e-4
 #: MuJoCo's default geom friction (sliding, torsional m, rolling m), which the palm keeps.
 MUJOCO_DEFAULT_FRICTION = (1.0, 0.005, 0.0001)
+
+
+@dataclass(frozen=True)
+class ReplayNumerics:
+    """The replay's numerical settings: the physics step ``timestep`` (s) and the constraint
+    solver's ``iterations`` per step. Not physics: the defaults are the coarsest settings
+    whose verdicts match a four times finer step's (docs/engine_agreement.md, "Numerics")."""
+
+    timestep: float = TIMESTEP
+    iterations: int = SOLVER_ITERATIONS
+
+    def __post_init__(self) -> None:
+        if not (0.0 < self.timestep <= 0.01) or not (1 <= self.iterations <= 10_000):
+            raise ValueError(f"replay numerics: timestep {self.timestep} s must lie in (0, 0.01] and "
+                             f"iterations {self.iterations} in 1..10000")
+
+    def steps(self, seconds: float) -> int:
+        """The number of steps (≥ 1) that make up ``seconds``."""
+        return max(1, int(round(seconds / self.timestep)))
 
 
 @dataclass(frozen=True)
@@ -199,16 +223,16 @@ class ReplayOutcome:
 
 
 @contextmanager
-def bullet_client() -> Iterator[int]:
-    """A fresh pybullet ``DIRECT`` client (its id) with gravity, :data:`TIMESTEP`,
-    :data:`SOLVER_ITERATIONS` and implicit friction cones; disconnected on exit."""
+def bullet_client(numerics: ReplayNumerics = ReplayNumerics()) -> Iterator[int]:
+    """A fresh pybullet ``DIRECT`` client (its id) with gravity, the step and solver
+    iterations of ``numerics`` and implicit friction cones; disconnected on exit."""
     client = p.connect(p.DIRECT)
     if client < 0:
         raise RuntimeError("pybullet could not start a DIRECT physics server")
     try:
         p.setGravity(0.0, 0.0, -GRAVITY, physicsClientId=client)
         p.setPhysicsEngineParameter(
-            fixedTimeStep=TIMESTEP, numSolverIterations=SOLVER_ITERATIONS, numSubSteps=0,
+            fixedTimeStep=numerics.timestep, numSolverIterations=numerics.iterations, numSubSteps=0,
             enableConeFriction=1, deterministicOverlappingPairs=1, physicsClientId=client)
         yield client
     finally:
@@ -581,11 +605,12 @@ def _min_jerk(tau: np.ndarray | float) -> np.ndarray:
     return x**3 * (10.0 - 15.0 * x + 6.0 * x * x)
 
 
-def _segment(start: np.ndarray, end: np.ndarray, duration: float) -> tuple[np.ndarray, np.ndarray]:
-    """The hand-frame poses after each step of the minimum-jerk move of the grip frame from
-    ``start`` to ``end`` (both (4, 4)) in ``duration`` s: positions (n, 3) along the line and
-    quaternions (n, 4) (x, y, z, w) along the slerp, the grip offset taken off."""
-    steps = max(1, int(round(duration / TIMESTEP)))
+def _segment(start: np.ndarray, end: np.ndarray, duration: float,
+             numerics: ReplayNumerics = ReplayNumerics()) -> tuple[np.ndarray, np.ndarray]:
+    """The hand-frame poses after each step (of ``numerics``) of the minimum-jerk move of the
+    grip frame from ``start`` to ``end`` (both (4, 4)) in ``duration`` s: positions (n, 3)
+    along the line and quaternions (n, 4) (x, y, z, w) along the slerp, the grip offset taken off."""
+    steps = numerics.steps(duration)
     sigma = _min_jerk(np.arange(1, steps + 1) / steps)
     turn = Rotation.from_matrix(start[:3, :3].T @ end[:3, :3]).as_rotvec()
     rotations = Rotation.from_matrix(start[:3, :3]) * Rotation.from_rotvec(sigma[:, None] * turn[None, :])
@@ -633,6 +658,7 @@ def replay_grasp(
     hand_path: Sequence[np.ndarray],
     durations: Sequence[float],
     lift_segments: int = 1,
+    numerics: ReplayNumerics = ReplayNumerics(),
 ) -> ReplayOutcome:
     """Replay one executed grasp in Bullet (module docstring) and return what it found.
 
@@ -644,7 +670,7 @@ def replay_grasp(
     from the one before in its ``durations`` (k,) s with a minimum-jerk time law. The first
     ``lift_segments`` poses are the lift: after them (and a :data:`HOLD_TIME` hold) comes the
     lift check, after the last (and a hold) the carry check. The lift height is the rise of
-    the last lift pose over the grasp pose.
+    the last lift pose over the grasp pose. ``numerics``: the step and solver iterations.
     """
     grasp = np.asarray(grasp_pose, dtype=np.float64).reshape(4, 4)
     path = [np.asarray(pose, dtype=np.float64).reshape(4, 4) for pose in hand_path]
@@ -656,17 +682,17 @@ def replay_grasp(
     lift = float(path[lift_segments - 1][2, 3] - grasp[2, 3])
     to_hand = _along_z(-panda.GRIP_OFFSET)  # grip frame → hand frame
 
-    with bullet_client() as client:
+    with bullet_client(numerics) as client:
         create_table(client, table_top, physics)
         obj = create_object(client, geometry, mass, object_pose, physics)
         hand = _Hand(client, grasp @ to_hand, min(opening + 0.01, panda.MAX_WIDTH), physics)
 
         def run(seconds: float) -> None:
-            for _ in range(max(1, int(round(seconds / TIMESTEP)))):
+            for _ in range(numerics.steps(seconds)):
                 hand.step()
 
         run(SETTLE_TIME)
-        closed = _close(hand)
+        closed = _close(hand, numerics)
         z0 = float(obj.pose()[2, 3])
         in_hand = np.linalg.inv(hand.grip_pose()) @ obj.pose()
 
@@ -679,7 +705,7 @@ def replay_grasp(
 
         def follow(poses: Sequence[np.ndarray], seconds: Sequence[float], start: np.ndarray) -> None:
             for end, duration in zip(poses, seconds):
-                for position, quaternion in zip(*_segment(start, end, duration)):
+                for position, quaternion in zip(*_segment(start, end, duration, numerics)):
                     hand.move_to(position, quaternion)
                     hand.step()
                 start = end
@@ -694,14 +720,14 @@ def replay_grasp(
     return ReplayOutcome(held_lift, held_carry, lifted, drift, closed)
 
 
-def _close(hand: _Hand) -> float:
+def _close(hand: _Hand, numerics: ReplayNumerics) -> float:
     """Close the fingers with the grip force until they stall (the trial's test); the width (m)."""
     hand.command(0.0, hand.grip_force)
-    need = max(1, int(round(STALL_TIME / TIMESTEP)))
+    need = numerics.steps(STALL_TIME)
     quiet, t = 0, 0.0
     while t < CLOSE_MAX_TIME:
         hand.step()
-        t += TIMESTEP
+        t += numerics.timestep
         quiet = quiet + 1 if abs(hand.width()[1]) < STALL_SPEED else 0
         if t >= CLOSE_MIN_TIME and quiet >= need:
             break

@@ -34,22 +34,25 @@ def mujoco_verdict(success: bool, failure_stage: str | None) -> str | None:
     return failure_stage if failure_stage in VERDICTS else None
 
 
-def replay_trial(geometry: ObjectGeometry, trial: Any, settled_pose: np.ndarray, chosen: dict[str, Any]) -> str:
+def replay_trial(geometry: ObjectGeometry, trial: Any, settled_pose: np.ndarray, chosen: dict[str, Any],
+                 numerics: Any = None) -> str:
     """Bullet's verdict (one of :data:`VERDICTS`) on a trial's executed grasp.
 
     ``geometry``: the object's pieces (object frame); ``trial``: its
     :class:`dsq.trials.trial.TrialSettings` (scene, physics, lift); ``settled_pose`` (4, 4):
     where the object came to rest (world); ``chosen``: the trial's executed grasp, with its
-    ``pose`` (4 × 4, world) and finger ``opening`` (m).
+    ``pose`` (4 × 4, world) and finger ``opening`` (m); ``numerics``: a
+    :class:`dsq.sim.bullet_replay.ReplayNumerics` (None: the replay's defaults).
     """
-    from dsq.sim.bullet_replay import replay_grasp, trial_hand_path
+    from dsq.sim.bullet_replay import ReplayNumerics, replay_grasp, trial_hand_path
     from dsq.trials.trial import carry_height
 
     pose = np.asarray(chosen["pose"], dtype=np.float64).reshape(4, 4)
     cfg = trial.scene
     path, durations = trial_hand_path(pose, trial.lift, carry_height(float(pose[2, 3]), cfg, trial), cfg.bin_center)
     outcome = replay_grasp(geometry, cfg.mass_of(geometry), settled_pose, pose, float(chosen["opening"]),
-                           cfg.physics, cfg.table_top, path, durations)
+                           cfg.physics, cfg.table_top, path, durations,
+                           numerics=ReplayNumerics() if numerics is None else numerics)
     return outcome.failure_stage or HELD
 
 

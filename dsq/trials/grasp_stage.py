@@ -134,12 +134,19 @@ def _recogniser() -> Any:
     return _STATE["recogniser"]
 
 
-def _geometry(obj: Any) -> Any:
+def object_geometry(obj: Any) -> Any:
+    """The collision geometry (:class:`dsq.sim.collision.ObjectGeometry`, object frame) the
+    trials give ``obj`` (a :class:`dsq.trials.trial_objects.TrialObject`): its true parts'
+    primitives, or its mesh's convex pieces."""
     from dsq.sim.collision import geometry_from_mesh, geometry_from_parts
 
+    return geometry_from_parts(obj.parts) if obj.parts else geometry_from_mesh(obj.mesh, obj.pieces)
+
+
+def _geometry(obj: Any) -> Any:
     cache, key = _STATE["geometry"], (obj.set, obj.source)  # one geometry per instance
     if key not in cache:
-        cache[key] = geometry_from_parts(obj.parts) if obj.parts else geometry_from_mesh(obj.mesh, obj.pieces)
+        cache[key] = object_geometry(obj)
     return cache[key]
 
 
@@ -197,6 +204,8 @@ def _run_job(job: TrialJob, settings: GraspSettings, perceive: Any = None) -> di
         "plan_ms": result.plan_ms, "log": job.log_path, "estimate_ms": result.estimate_ms, "wall_s": result.wall_s,
         "candidates": result.candidates, "observed_points": result.observed_points, "source": obj.source,
         "mujoco_verdict": verdict, "bullet_verdict": bullet,
+        # Where the object came to rest (world, row-major 4 × 4): a replay needs no re-settling.
+        "settled_pose": np.asarray(result.settled_pose, dtype=np.float64).reshape(16).tolist(),
     }
 
 
