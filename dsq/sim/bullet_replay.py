@@ -171,8 +171,9 @@ MUJOCO_DEFAULT_FRICTION = (1.0, 0.005, 0.0001)
 @dataclass(frozen=True)
 class ReplayNumerics:
     """The replay's numerical settings: the physics step ``timestep`` (s) and the constraint
-    solver's ``iterations`` per step. Not physics: the defaults are the coarsest settings
-    whose verdicts match a four times finer step's (docs/engine_agreement.md, "Numerics")."""
+    solver's ``iterations`` per step. Not physics: the defaults are the setting, among those
+    measured, whose verdicts on the stage's household replays come closest to those at a
+    0.25 ms step (docs/engine_agreement.md, "Numerics")."""
 
     timestep: float = TIMESTEP
     iterations: int = SOLVER_ITERATIONS
