@@ -4,16 +4,17 @@ several physics steps and solver iterations (docs/engine_agreement.md, "Numerics
     python -m benchmarks.replay_numerics [--params params.yaml] [--trials reports/grasp/trials.parquet]
                                          [--sets household] [--methods dsqnet_vis]
                                          [--settings 2:100,1:100,0.5:100,2:300,1:300,0.25:100]
-                                         [--reference 0.25:100] [--workers 2]
+                                         [--reference 0.25:100] [--workers 2] [--limit N]
 
 Every trial of stage ``grasp`` that Bullet replayed (``bullet_verdict`` set) in the chosen sets
 and methods is replayed again through :func:`dsq.trials.engine_agreement.replay_trial`, the
 stage's own code path, from the row's ``settled_pose`` and the executed grasp in its MCAP log,
 once per setting ``step_ms:iterations``. Prints per set, method and setting: the replays, how
 many verdicts equal MuJoCo's (the stage's agreement), how many held-or-not verdicts equal the
-``--reference`` setting's (convergence), the replay seconds, and the hardware, as JSON. A
-setting whose verdicts differ from a finer one's is not converged: its agreement with MuJoCo
-measures the step, not the contact model. Nothing is written.
+``--reference`` setting's (convergence), the replay seconds, and the hardware, as JSON
+(``--limit``: the first N replays only, for a quick look). A setting whose verdicts differ
+from a finer one's is not converged: its agreement with MuJoCo measures the step, not the
+contact model. Nothing is written.
 """
 
 from __future__ import annotations
@@ -86,15 +87,18 @@ def main() -> None:
                         help="comma-separated step_ms:iterations")
     parser.add_argument("--reference", default="0.25:100", help="the finest setting, step_ms:iterations")
     parser.add_argument("--workers", type=int, default=2)
+    parser.add_argument("--limit", type=int, default=None, help="replay only the first N (default all)")
     args = parser.parse_args()
 
+    if not args.trials.is_file():
+        raise SystemExit(f"{args.trials}: no trials table (run stage grasp first)")
     params = yaml.safe_load(args.params.read_text())
     table = pq.read_table(args.trials)
     if "settled_pose" not in table.column_names:
         raise SystemExit(f"{args.trials} has no settled_pose column: rerun stage grasp")
     sets, methods = set(args.sets.split(",")), set(args.methods.split(","))
     rows = [r for r in table.to_pylist()
-            if r["bullet_verdict"] is not None and r["set"] in sets and r["method"] in methods]
+            if r["bullet_verdict"] is not None and r["set"] in sets and r["method"] in methods][: args.limit]
     settings_list = [parse_setting(s) for s in args.settings.split(",")]
     reference = parse_setting(args.reference)
     if reference not in settings_list:
