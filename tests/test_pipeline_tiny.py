@@ -186,6 +186,10 @@ def test_grasp_artifacts(tiny_repo: Path) -> None:
     for r in rows:
         assert (r["failure_stage"] is None) == bool(r["success"])
         assert r["failure_stage"] is None or r["failure_stage"] in FAILURE_STAGES
+        # Where the object came to rest, which a replay starts from: a rigid pose above the table.
+        settled = np.asarray(r["settled_pose"], dtype=np.float64).reshape(4, 4)
+        assert np.allclose(settled[:3, :3].T @ settled[:3, :3], np.eye(3), atol=1e-6)
+        assert np.array_equal(settled[3], [0.0, 0.0, 0.0, 1.0]) and settled[2, 3] > 0.0
         log = read_trial_log(Path(r["log"]) if Path(r["log"]).is_absolute() else tiny_repo / r["log"])
         assert log.outcome["success"] == r["success"] and log.metadata["method"] == r["method"]
     # Same placement for every method of one (object, trial).
