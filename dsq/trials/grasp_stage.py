@@ -103,7 +103,9 @@ class TrialJob:
     method, placement seed, where its log goes, and its ``physics``
     (:class:`dsq.sim.physics.TrialPhysics`; None: the sourced defaults, which the main table
     always uses; the sensitivity sweep and the physics benchmark set it); ``replay``: whether
-    the executed grasp is replayed in Bullet (:mod:`dsq.trials.engine_agreement`)."""
+    the executed grasp is replayed in Bullet (:mod:`dsq.trials.engine_agreement`);
+    ``timestep``: MuJoCo's step (s), None: the scene's own (``benchmarks.trial_step`` sets it
+    to see how far outcomes hang on the step)."""
 
     trial_id: str
     obj: Any
@@ -112,6 +114,7 @@ class TrialJob:
     log_path: str
     physics: Any = None
     replay: bool = True
+    timestep: float | None = None
 
 
 # --------------------------------------------------------------------------- worker side
@@ -190,6 +193,8 @@ def _run_job(job: TrialJob, settings: GraspSettings, perceive: Any = None) -> di
     metadata = {"trial_id": job.trial_id, "object": obj.name, "class": obj.cls, "set": obj.set, "source": obj.source,
                 "method": job.method, "seed": job.seed, "params": settings.record()}
     trial = settings.trial(obj.mass, job.physics)
+    if job.timestep is not None:
+        trial = dataclasses.replace(trial, scene=dataclasses.replace(trial.scene, timestep=job.timestep))
     with TrialLogger(Path(job.log_path), metadata) as log:
         result = run_trial(_geometry(obj), np.asarray(obj.mesh.vertices), obj.parts, job.method,
                            rng_for(job.seed), trial, perceive or _perceive(settings.render),
@@ -235,7 +240,7 @@ def trial_jobs(objects: Sequence[Any], methods: Sequence[str], trials: int, seed
 
 def _placement_key(job: TrialJob) -> tuple:
     """Jobs with one key meet the same scene up to the moment of perception."""
-    return (job.obj.set, job.obj.source, job.seed, job.physics)
+    return (job.obj.set, job.obj.source, job.seed, job.physics, job.timestep)
 
 
 def _run_group(group: tuple[list[TrialJob], GraspSettings]) -> list[dict[str, Any]]:
