@@ -35,7 +35,7 @@ def main() -> None:
     parser.add_argument("--sets", default="thesis", help="comma-separated (default thesis)")
     parser.add_argument("--methods", default="gt,hull", help="comma-separated (default gt,hull)")
     parser.add_argument("--objects", default=None, help="comma-separated object names (default all)")
-    parser.add_argument("--steps", default="2,1,0.5", help="comma-separated steps in ms, the finest last or not")
+    parser.add_argument("--steps", default="2,1,0.5", help="comma-separated steps in ms, in any order; the finest is the reference")
     parser.add_argument("--workers", type=int, default=2)
     args = parser.parse_args()
 
