@@ -244,3 +244,24 @@ def test_least_squares_plane_of_exact_points_and_refinement_to_a_fixed_point() -
     assert not np.array_equal(starts[0][0], starts[1][0])
     refined = [refine_plane(points, n if n @ normal > 0 else -n, d if n @ normal > 0 else -d, 0.004) for n, d in starts]
     assert np.allclose(refined[0][0], refined[1][0], atol=1e-12) and abs(refined[0][1] - refined[1][1]) < 1e-12
+
+
+def test_fit_plane_is_ransac_refined_then_least_squares_of_its_inliers() -> None:
+    from dsq.estimate.table import fit_plane, least_squares_plane, ransac_plane, refine_plane
+
+    points, normal, offset = _tilted_frame()
+    sample = points[::3]
+    found, d, inliers, hypothesis_inliers = fit_plane(points, sample, 0.004, 400, np.random.default_rng(5))
+    # the same three steps by hand, from the same generator state
+    start = ransac_plane(sample, 0.004, 400, np.random.default_rng(5))
+    refined, refined_d = refine_plane(sample, start[0], start[1], 0.004)
+    by_hand = np.abs(points @ refined + refined_d) < 0.004
+    assert np.array_equal(inliers, by_hand) and np.array_equal(hypothesis_inliers, start[2])
+    fitted, fitted_d = least_squares_plane(points[by_hand])
+    sign = 1.0 if fitted @ refined >= 0 else -1.0  # oriented like the refined plane
+    assert np.array_equal(found, sign * fitted) and d == sign * fitted_d
+    assert abs(abs(found @ normal) - 1.0) < 1e-5 and abs(abs(d) - abs(offset)) < 0.001
+    # RANSAC on the rows `candidates` only: with the table's rows left out, the box's face wins
+    face_rows = np.flatnonzero(np.arange(len(sample)) * 3 >= 8000)
+    face = fit_plane(points, sample, 0.004, 400, np.random.default_rng(5), face_rows)
+    assert abs(face[0] @ normal) < 0.05 and face[3].shape == (len(face_rows),)

@@ -2,10 +2,11 @@
 
 The plane bounds the object from below and touches its lowest point, which is evidence for the
 unseen underside (:mod:`dsq.estimate.visibility`). numpy only, so the command line can refuse a
-bad ``--table`` before torch is imported. Finding a table in a cloud takes three steps, shared by
+bad ``--table`` before torch is imported. Finding a table in a cloud is :func:`fit_plane`, shared by
 ``dsq scene`` (:func:`dsq.scene.segmentation.fit_table`) and the trials' perception
-(:func:`dsq.sim.perception.fit_table_plane`): :func:`ransac_plane`, :func:`refine_plane`, then
-:func:`least_squares_plane` of the inliers.
+(:func:`dsq.sim.perception.fit_table_plane`), which differ only in how they orient the plane and
+what they refuse: :func:`ransac_plane`, :func:`refine_plane`, then :func:`least_squares_plane`
+of the inliers.
 """
 
 from __future__ import annotations
@@ -16,8 +17,8 @@ import numpy as np
 
 from dsq.errors import DsqError
 
-__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "least_squares_plane",
-           "parse_table", "ransac_plane", "refine_plane"]
+__all__ = ["MAX_BELOW_FRACTION", "TABLE_TOLERANCE", "TablePlane", "TablePlaneError", "check_table", "fit_plane",
+           "least_squares_plane", "parse_table", "ransac_plane", "refine_plane"]
 
 
 class TablePlaneError(DsqError):
@@ -184,6 +185,27 @@ def refine_plane(points: np.ndarray, normal: np.ndarray, offset: float, scale: f
         if step < tolerance:
             break
     return normal, offset
+
+
+def fit_plane(points: np.ndarray, sample: np.ndarray, threshold: float, iterations: int, rng: np.random.Generator,
+              candidates: np.ndarray | None = None) -> tuple[np.ndarray, float, np.ndarray, np.ndarray]:
+    """The largest plane of a cloud: :func:`ransac_plane` on ``sample`` (m, 3) (or on its rows
+    ``candidates`` (k,) int, where earlier planes were set aside), :func:`refine_plane` on the
+    whole ``sample``, then :func:`least_squares_plane` of the inliers of ``points`` (n, 3): the
+    points within ``threshold`` m (when at least three), oriented like the refined plane.
+
+    Returns the unit normal (3,), the offset d of n·x + d = 0, the inlier mask (n,) of
+    ``points`` and RANSAC's inlier mask (k,) of its hypotheses' points; ValueError (from
+    :func:`ransac_plane`) when no three of them span a plane. The orientation is the caller's
+    to choose (the camera above, or a normal's hint)."""
+    normal, offset, found = ransac_plane(sample if candidates is None else sample[candidates], threshold,
+                                         iterations, rng)
+    normal, offset = refine_plane(sample, normal, offset, threshold)
+    inliers = np.abs(points @ normal + offset) < threshold
+    if inliers.sum() >= 3:
+        fitted, fitted_offset = least_squares_plane(points[inliers])
+        normal, offset = (fitted, fitted_offset) if fitted @ normal >= 0 else (-fitted, -fitted_offset)
+    return normal, offset, inliers, found
 
 
 def parse_table(text: str) -> TablePlane:

@@ -1,7 +1,7 @@
 """A tabletop depth frame → its table plane and one pixel mask per object on it.
 
 1. :func:`backproject`: every pixel with a return → a camera-frame point (OpenCV axes).
-2. :func:`fit_table`: the largest plane, by seeded RANSAC (:func:`dsq.estimate.table.ransac_plane`)
+2. :func:`fit_table`: the largest plane (:func:`dsq.estimate.table.fit_plane`), by seeded RANSAC
    on a subsample, refined by Tukey-biweight least squares (which converges to the same plane
    whichever of the near-equal hypotheses won) and by a final least-squares fit to its
    inliers; its normal points towards the camera. It is the table
@@ -33,7 +33,7 @@ from dataclasses import dataclass
 import numpy as np
 
 from dsq.errors import DsqError
-from dsq.estimate.table import TablePlane, least_squares_plane, ransac_plane, refine_plane
+from dsq.estimate.table import TablePlane, fit_plane
 from dsq.render.camera import Intrinsics
 from dsq.scene.creases import CREASE_CONCAVITY, crease_pixels
 from dsq.seeding import rng_for
@@ -140,13 +140,10 @@ def fit_table(points: np.ndarray, seed: int = 0) -> TableFit:
         raise SceneError(f"no table found: the frame has {len(points)} points with a depth")
     sample = points[:: max(1, -(-len(points) // RANSAC_POINTS))]
     try:
-        normal, offset, _ = ransac_plane(sample, PLANE_THRESHOLD, RANSAC_ITERATIONS, rng_for(seed, "table-ransac"))
+        normal, offset, inliers, _ = fit_plane(points, sample, PLANE_THRESHOLD, RANSAC_ITERATIONS,
+                                               rng_for(seed, "table-ransac"))
     except ValueError:
         raise SceneError("no table found: no three points of the frame span a plane") from None
-    normal, offset = refine_plane(sample, normal, offset, PLANE_THRESHOLD)
-    inliers = np.abs(points @ normal + offset) < PLANE_THRESHOLD
-    if inliers.sum() >= 3:
-        normal, offset = least_squares_plane(points[inliers])
     if offset < 0.0:  # the camera (the origin) must be above: height of the origin = offset
         normal, offset = -normal, -offset
     heights = points @ normal + offset

@@ -14,7 +14,7 @@ Two steps, as on the real robot:
    object is therefore its *collision* geometry (exact for box, cylinder and ellipsoid parts;
    inscribed convex hulls, within about 1 % of the size, for the others — docs/simulation.md).
 2. :func:`segment_object` removes the table and keeps the object: RANSAC plane fit (seeded,
-   :func:`dsq.estimate.table.ransac_plane`) refined by reweighted least squares, the points
+   :func:`dsq.estimate.table.fit_plane`) refined by reweighted least squares, the points
    above it by a noise-scaled margin, the largest DBSCAN cluster (open3d ``cluster_dbscan``) inside an
    optional workspace box, the stripe of the object's base that the margin cut off (points
    of the band inside the cluster's footprint), and open3d's statistical outlier removal.
@@ -35,7 +35,7 @@ import numpy as np
 import open3d as o3d
 import trimesh
 
-from dsq.estimate.table import least_squares_plane, ransac_plane, refine_plane
+from dsq.estimate.table import fit_plane
 from dsq.objects.mesh_io import LabelledMesh
 from dsq.render.camera import Intrinsics
 from dsq.render.noise import noisy_depth
@@ -309,7 +309,8 @@ def fit_table_plane(
     max_planes: int = 4,
     sample_points: int = 30000,
 ) -> tuple[np.ndarray, np.ndarray]:
-    """The table plane of ``points`` (n, 3) and its inliers.
+    """The table plane of ``points`` (n, 3) and its inliers (steps 1–3:
+    :func:`dsq.estimate.table.fit_plane`).
 
     1. RANSAC (:func:`dsq.estimate.table.ransac_plane`: 3-point hypotheses, ``iterations``,
        inliers within ``distance_threshold`` m) on every k-th point, k = ceil(n /
@@ -342,14 +343,9 @@ def fit_table_plane(
     for attempt in range(max_planes if hint is not None else 1):
         if len(remaining) < 3:
             break
-        normal, offset, found = ransac_plane(sample[remaining], distance_threshold, iterations,
-                                             rng_for(base_seed + attempt, "table-ransac"))
-        normal, offset = refine_plane(sample, normal, offset, distance_threshold)
+        normal, offset, inliers, found = fit_plane(points, sample, distance_threshold, iterations,
+                                                   rng_for(base_seed + attempt, "table-ransac"), remaining)
         plane = np.append(normal, offset)
-        inliers = np.abs(points @ plane[:3] + plane[3]) < distance_threshold
-        if inliers.sum() >= 3:
-            fitted = np.append(*least_squares_plane(points[inliers]))
-            plane = fitted if fitted[:3] @ plane[:3] >= 0 else -fitted
         if hint is None:
             heights = points[~inliers] @ plane[:3] + plane[3]
             if np.count_nonzero(heights < 0) > np.count_nonzero(heights > 0):
